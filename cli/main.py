@@ -1,0 +1,26 @@
+"""``rtamp``: the one command line for everything a user does with a stack.
+
+Each concern lives in its own module and adds its commands to the app here.
+"""
+
+from __future__ import annotations
+
+import typer
+
+from cli import bench, introspect, recording, stack
+
+__all__ = ["app", "main"]
+
+app = typer.Typer(
+    name="rtamp",
+    help="reactive-tamp: Reaction Templates for plan-based robots.",
+    no_args_is_help=True,
+    add_completion=False,
+)
+
+for module in (stack, introspect, recording, bench):
+    module.register(app)
+
+
+def main() -> None:
+    app()

@@ -1,0 +1,296 @@
+"""A thin typed layer over one zenoh session per process.
+
+Publish a Struct and it travels as msgpack with its type name in the encoding
+schema; subscribe with a topic and a callback and receive decoded Structs. A
+payload that does not decode is counted and logged with its key and the decode
+error, and the process keeps handling good messages. Multicast scouting is off:
+processes meet only through the router named in :class:`BusConfig`.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import json
+import logging
+import threading
+from collections import Counter
+from collections.abc import Callable
+from typing import Annotated, Any, Generic, Literal, TypeVar
+
+import msgspec
+import zenoh
+
+from common import codec
+from common.errors import BusError, DecodeError
+from common.messages import Header
+from common.topics import Topic, alive_key, alive_pattern
+
+__all__ = ["MSGPACK", "Bus", "BusConfig", "BusStats", "Publisher", "encoding_for", "schema_of"]
+
+log = logging.getLogger(__name__)
+
+MSGPACK = "application/msgpack"
+_LOG_FIRST = 10
+_LOG_EVERY = 1000
+
+M = TypeVar("M", bound=msgspec.Struct)
+
+
+class BusConfig(msgspec.Struct, frozen=True, forbid_unknown_fields=True):
+    """How a process joins the bus.
+
+    ``router`` is the endpoint clients connect to; a process in ``router`` mode
+    listens on ``listen`` instead. ``lease_ms`` bounds how long a hung peer
+    keeps its liveliness token; a client waits up to ``connect_timeout_ms``
+    for the router, so start order under the supervisor does not matter.
+    """
+
+    router: str = "tcp/127.0.0.1:7447"
+    mode: Literal["client", "peer", "router"] = "client"
+    listen: list[str] = []
+    lease_ms: Annotated[int, msgspec.Meta(ge=100)] = 1000
+    connect_timeout_ms: Annotated[int, msgspec.Meta(ge=0)] = 10000
+
+    def zenoh_config(self) -> zenoh.Config:
+        cfg = zenoh.Config()
+        cfg.insert_json5("mode", json.dumps(self.mode))
+        cfg.insert_json5("scouting/multicast/enabled", "false")
+        cfg.insert_json5("transport/link/tx/lease", str(self.lease_ms))
+        cfg.insert_json5("transport/link/tx/keep_alive", "4")
+        if self.mode == "router":
+            cfg.insert_json5("listen/endpoints", json.dumps(self.listen or [self.router]))
+            cfg.insert_json5("connect/endpoints", "[]")
+        else:
+            cfg.insert_json5("connect/endpoints", json.dumps([self.router]))
+            cfg.insert_json5("connect/timeout_ms", str(self.connect_timeout_ms))
+            cfg.insert_json5(
+                "connect/retry",
+                '{"period_init_ms": 100, "period_max_ms": 1000, "period_increase_factor": 2}',
+            )
+            cfg.insert_json5("listen/endpoints", "[]")
+        return cfg
+
+
+def encoding_for(type_: type) -> zenoh.Encoding:
+    """``application/msgpack;<TypeName>``: any tool can decode any sample from this."""
+    return zenoh.Encoding(MSGPACK).with_schema(type_.__name__)
+
+
+def schema_of(sample: zenoh.Sample) -> str | None:
+    """The type name a sample's encoding carries, or None for untyped payloads."""
+    text = str(sample.encoding)
+    if not text.startswith(MSGPACK + ";"):
+        return None
+    return text.split(";", 1)[1] or None
+
+
+class BusStats:
+    """Counters a service exposes in its health: bad payloads and failing callbacks, per key."""
+
+    def __init__(self) -> None:
+        self._lock = threading.Lock()
+        self.decode_errors: Counter[str] = Counter()
+        self.callback_errors: Counter[str] = Counter()
+        self.received: Counter[str] = Counter()
+
+    def count(self, counter: Counter[str], key: str) -> int:
+        with self._lock:
+            counter[key] += 1
+            return counter[key]
+
+    def totals(self) -> dict[str, int]:
+        with self._lock:
+            return {
+                "received": sum(self.received.values()),
+                "decode_errors": sum(self.decode_errors.values()),
+                "callback_errors": sum(self.callback_errors.values()),
+            }
+
+
+class Publisher(Generic[M]):
+    """Publishes one topic's type on one key, numbering headers in sequence."""
+
+    def __init__(self, bus: Bus, topic: Topic, robot: str, *, drop: bool = False) -> None:
+        self.topic = topic
+        self.key = topic.key(robot)
+        self._robot = robot
+        self._seq = 0
+        self._lock = threading.Lock()
+        congestion = zenoh.CongestionControl.DROP if drop else zenoh.CongestionControl.BLOCK
+        self._pub = bus.session.declare_publisher(
+            self.key, encoding=encoding_for(topic.type), congestion_control=congestion
+        )
+
+    def header(self, stamp_ns: int) -> Header:
+        """The next header of this publisher's sequence, stamped with sim time."""
+        with self._lock:
+            seq = self._seq
+            self._seq += 1
+        return Header(robot=self._robot, seq=seq, stamp_ns=stamp_ns)
+
+    def publish(self, msg: M, *, check: bool = True) -> None:
+        """Encode and send; refuses a message of the wrong type or with non-finite numbers."""
+        if type(msg) is not self.topic.type:
+            raise BusError(f"{self.key} carries {self.topic.type.__name__}, not {type(msg).__name__}")
+        self._pub.put(codec.encode(msg, check=check))
+
+    def put_raw(self, payload: bytes) -> None:
+        """Send already-encoded bytes (replay, benchmarks); the encoding still names the type."""
+        self._pub.put(payload)
+
+    def undeclare(self) -> None:
+        self._pub.undeclare()
+
+
+class Bus:
+    """One zenoh session for one process, its typed publishers and subscribers.
+
+    Use as a context manager, or call :meth:`close`: a zenoh callback thread
+    keeps the interpreter alive until the session is closed.
+    """
+
+    def __init__(self, config: BusConfig, robot: str, service: str) -> None:
+        self.config = config
+        self.robot = robot
+        self.service = service
+        self.stats = BusStats()
+        self._entities: list[Any] = []
+        self._token: zenoh.LivelinessToken | None = None
+        try:
+            self.session = zenoh.open(config.zenoh_config())
+        except zenoh.ZError as err:
+            raise BusError(f"cannot open zenoh session ({config.mode} -> {config.router}): {err}") from err
+
+    def __enter__(self) -> Bus:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    def publisher(self, topic: Topic, *, robot: str | None = None, drop: bool = False) -> Publisher:
+        pub = Publisher(self, topic, robot or self.robot, drop=drop)
+        self._entities.append(pub)
+        return pub
+
+    def subscribe(
+        self,
+        topic: Topic,
+        callback: Callable[[Any], None],
+        *,
+        robot: str | None = None,
+    ) -> zenoh.Subscriber:
+        """Receive ``topic``'s messages decoded; a bad payload is counted, logged and skipped."""
+        return self.subscribe_key(topic.key(robot or self.robot), topic.type, callback)
+
+    def subscribe_key(self, key_expr: str, type_: type[M], callback: Callable[[M], None]) -> zenoh.Subscriber:
+        """Like :meth:`subscribe` for any key expression whose samples are all ``type_``."""
+        name = type_.__name__
+
+        def on_sample(sample: zenoh.Sample) -> None:
+            key = str(sample.key_expr)
+            self.stats.count(self.stats.received, key)
+            schema = schema_of(sample)
+            try:
+                if schema is not None and schema != name:
+                    raise DecodeError(f"expected {name}, the sample says it is {schema}")
+                msg = codec.decode(sample.payload.to_bytes(), type_)
+            except DecodeError as err:
+                self._report(self.stats.decode_errors, key, f"dropped a payload that does not decode: {err}")
+                return
+            self._deliver(key, callback, msg)
+
+        return self._declare(self.session.declare_subscriber(key_expr, on_sample))
+
+    def subscribe_raw(self, key_expr: str, callback: Callable[[zenoh.Sample], None]) -> zenoh.Subscriber:
+        """Receive raw samples (recorder, introspection); callback errors are still contained."""
+
+        def on_sample(sample: zenoh.Sample) -> None:
+            key = str(sample.key_expr)
+            self.stats.count(self.stats.received, key)
+            self._deliver(key, callback, sample)
+
+        return self._declare(self.session.declare_subscriber(key_expr, on_sample))
+
+    def serve(self, key_expr: str, answer: Callable[[], msgspec.Struct]) -> zenoh.Queryable:
+        """Answer queries on ``key_expr`` with a fresh message (introspection only)."""
+
+        def on_query(query: zenoh.Query) -> None:
+            try:
+                msg = answer()
+                query.reply(key_expr, codec.encode(msg), encoding=encoding_for(type(msg)))
+            except Exception as err:  # an introspection failure must not take the service down
+                self._report(self.stats.callback_errors, key_expr, f"query handler failed: {err!r}")
+
+        return self._declare(self.session.declare_queryable(key_expr, on_query))
+
+    def query(self, selector: str, *, timeout: float = 1.0) -> list[tuple[str, msgspec.Struct]]:
+        """Ask every matching queryable; replies that do not decode are reported and skipped."""
+        out: list[tuple[str, msgspec.Struct]] = []
+        for reply in self.session.get(selector, timeout=timeout):
+            if reply.ok is None:
+                continue
+            sample = reply.ok
+            try:
+                out.append(
+                    (
+                        str(sample.key_expr),
+                        codec.decode_named(sample.payload.to_bytes(), schema_of(sample) or ""),
+                    )
+                )
+            except DecodeError as err:
+                self._report(self.stats.decode_errors, str(sample.key_expr), f"bad reply: {err}")
+        return out
+
+    def declare_alive(self) -> None:
+        """Declare this service's liveliness token; call once the service is ready."""
+        if self._token is None:
+            self._token = self.session.liveliness().declare_token(alive_key(self.robot, self.service))
+
+    def alive(self, robot: str = "*", *, timeout: float = 1.0) -> set[tuple[str, str]]:
+        """``(robot, service)`` of every live token right now."""
+        found = set()
+        for reply in self.session.liveliness().get(alive_pattern(robot), timeout=timeout):
+            if reply.ok is not None:
+                parts = str(reply.ok.key_expr).split("/")
+                found.add((parts[1], parts[3]))
+        return found
+
+    def watch_alive(self, callback: Callable[[str, str, bool], None], robot: str = "*") -> zenoh.Subscriber:
+        """Call ``callback(robot, service, alive)`` for present tokens, then on every change."""
+
+        def on_token(sample: zenoh.Sample) -> None:
+            key = str(sample.key_expr)
+            _, robot_name, _, service = key.split("/")
+            self._deliver(key, callback, robot_name, service, sample.kind == zenoh.SampleKind.PUT)
+
+        sub = self.session.liveliness().declare_subscriber(alive_pattern(robot), on_token, history=True)
+        return self._declare(sub)
+
+    def close(self) -> None:
+        """Undeclare everything and close the session; safe to call twice."""
+        if self.session.is_closed():
+            return
+        if self._token is not None:
+            self._token.undeclare()
+            self._token = None
+        for entity in reversed(self._entities):
+            with contextlib.suppress(zenoh.ZError):
+                entity.undeclare()
+        self._entities.clear()
+        self.session.close()
+
+    def _declare(self, entity: Any) -> Any:
+        self._entities.append(entity)
+        return entity
+
+    def _deliver(self, key: str, callback: Callable[..., None], *args: Any) -> None:
+        try:
+            callback(*args)
+        except Exception as err:  # one failing handler must not stop the session's thread
+            log.exception("callback for %s failed", key)
+            self._report(self.stats.callback_errors, key, f"callback failed: {err!r}", logged=True)
+
+    def _report(self, counter: Counter[str], key: str, text: str, *, logged: bool = False) -> None:
+        n = self.stats.count(counter, key)
+        if not logged and (n <= _LOG_FIRST or n % _LOG_EVERY == 0):
+            log.warning("%s on %s (%d so far)", text, key, n)

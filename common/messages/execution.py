@@ -1,0 +1,122 @@
+"""Execution traffic: expected state, step events, commands, lockstep, update results, operator."""
+
+from __future__ import annotations
+
+from typing import Literal
+
+import msgspec
+
+from common.messages.base import Fact, Header, NonNegInt, Pose
+from common.messages.plan import GripperTarget, JointTrajectory
+
+__all__ = [
+    "ExpectedState",
+    "GripperCommand",
+    "InHand",
+    "JointTrajectorySegment",
+    "OperatorAnswer",
+    "OperatorRequest",
+    "PlanUpdateResult",
+    "StepEvent",
+    "TickAck",
+]
+
+
+class InHand(msgspec.Struct, frozen=True):
+    """An object the plan expects to be held, and its pose in the hand frame."""
+
+    hand: str
+    transform: Pose
+
+
+class ExpectedState(msgspec.Struct, frozen=True):
+    """What the running plan expects right now; published at the observed-state rate."""
+
+    header: Header
+    plan_id: str = ""
+    revision: NonNegInt = 0
+    action_id: str = ""
+    action_name: str = ""
+    action_args: dict[str, str] = {}
+    step_id: str = ""
+    step_kind: str = ""
+    objects: dict[str, Pose] = {}
+    in_hand: dict[str, InHand] = {}
+    facts: list[Fact] = []
+    commanded_ee: dict[str, Pose] = {}
+    mode: Literal["open_loop", "between_steps", "reactive"] = "reactive"
+    holding: bool = False
+
+
+class StepEvent(msgspec.Struct, frozen=True):
+    """A step changed state: started, finished, preempted or failed (with why)."""
+
+    header: Header
+    plan_id: str
+    revision: NonNegInt
+    action_id: str
+    step_id: str
+    event: Literal["started", "finished", "preempted", "failed"]
+    reason: str = ""
+
+
+class JointTrajectorySegment(msgspec.Struct, frozen=True):
+    """A sim-stamped joint trajectory the twin interpolates from ``start_ns`` on.
+
+    A segment replaces whatever the named joints were following, so a splice is
+    a new segment whose first point is the current command.
+    """
+
+    header: Header
+    command_id: str
+    start_ns: NonNegInt
+    trajectory: JointTrajectory
+
+
+class GripperCommand(msgspec.Struct, frozen=True):
+    """Move a gripper to an opening, starting at sim time ``start_ns``."""
+
+    header: Header
+    command_id: str
+    start_ns: NonNegInt
+    target: GripperTarget
+
+
+class TickAck(msgspec.Struct, frozen=True):
+    """In lockstep, a clocked service's acknowledgement that it handled tick ``stamp_ns``."""
+
+    header: Header
+    service: str
+    stamp_ns: NonNegInt
+
+
+class PlanUpdateResult(msgspec.Struct, frozen=True):
+    """The executor's answer to a plan update; the reactivity service re-arms on it."""
+
+    header: Header
+    request_id: str
+    plan_id: str
+    revision: NonNegInt
+    status: Literal["applied", "refused"]
+    reason: str = ""
+
+
+class OperatorRequest(msgspec.Struct, frozen=True):
+    """The executor paused and asks a person what to do."""
+
+    header: Header
+    request_id: str
+    what_failed: str
+    tried: list[str] = []
+    plan_id: str = ""
+    action_id: str = ""
+    step_id: str = ""
+
+
+class OperatorAnswer(msgspec.Struct, frozen=True):
+    """A person's answer to an :class:`OperatorRequest`."""
+
+    header: Header
+    request_id: str
+    decision: Literal["resume", "skip", "abort"]
+    operator: str = ""

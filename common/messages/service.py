@@ -1,0 +1,28 @@
+"""Service lifecycle: health, reported by every process on its health queryable and topic."""
+
+from __future__ import annotations
+
+from typing import Literal
+
+import msgspec
+
+from common.messages.base import Finite, Header
+
+__all__ = ["Health"]
+
+
+class Health(msgspec.Struct, frozen=True):
+    """``starting`` until set-up is done, then ``ready``; ``degraded`` says why in ``reason``.
+
+    ``counters`` carries what the process counts (e.g. ``decode_errors``), so
+    ``rtamp status`` can show a service that drops bad payloads.
+    """
+
+    header: Header
+    service: str
+    state: Literal["starting", "ready", "degraded"]
+    reason: str = ""
+    pid: int = 0
+    version: str = ""
+    uptime_s: Finite = 0.0
+    counters: dict[str, int] = {}

@@ -1,0 +1,173 @@
+"""The one way a service process starts, runs and stops.
+
+Lifecycle (after py_trees): construct from a validated config with no bus
+around, ``setup()`` declares publishers and subscribers, ``run(stop)`` blocks
+until asked to stop, ``shutdown()`` releases what setup took. The runtime
+reports ``starting`` until setup returns, then declares the liveliness token
+and reports ``ready``; SIGTERM and Ctrl-C set the stop event, and the session
+is closed on every path so no zenoh thread outlives the process's work.
+"""
+
+from __future__ import annotations
+
+import argparse
+import logging
+import os
+import signal
+import sys
+import threading
+import time
+from collections.abc import Sequence
+from importlib.metadata import PackageNotFoundError, version
+from typing import ClassVar, Generic, Literal, TypeVar
+
+from common.bus import Bus, Publisher
+from common.config import ServiceConfig, load_config
+from common.errors import RtampError
+from common.messages import Health
+from common.topics import health_topic
+
+__all__ = ["Service", "main_for", "software_version"]
+
+log = logging.getLogger(__name__)
+
+C = TypeVar("C", bound=ServiceConfig)
+State = Literal["starting", "ready", "degraded"]
+
+
+def software_version() -> str:
+    try:
+        return version("reactive-tamp")
+    except PackageNotFoundError:
+        return "unknown"
+
+
+class Service(Generic[C]):
+    """Base of every service; subclasses set ``name`` and ``Config`` and override hooks."""
+
+    name: ClassVar[str]
+    Config: ClassVar[type[ServiceConfig]] = ServiceConfig
+
+    def __init__(self, config: C, bus: Bus) -> None:
+        self.config = config
+        self.bus = bus
+
+    def setup(self) -> None:
+        """Declare publishers and subscribers; raise to refuse to start."""
+
+    def run(self, stop: threading.Event) -> None:
+        """Block until ``stop`` is set; event-driven services need nothing more."""
+        stop.wait()
+
+    def shutdown(self) -> None:
+        """Release what :meth:`setup` took (files, threads)."""
+
+    def condition(self) -> tuple[State, str]:
+        """``("ready", "")`` unless the service knows it is degraded, and why."""
+        return "ready", ""
+
+
+class _Health:
+    """Publishes health periodically and answers health queries with the same message."""
+
+    def __init__(self, bus: Bus, service: Service, period_s: float) -> None:
+        self._bus = bus
+        self._service = service
+        self._period_s = period_s
+        self._started = time.monotonic()
+        self._ready = False
+        topic = health_topic(bus.service)
+        self._pub: Publisher = bus.publisher(topic)
+        bus.serve(topic.key(bus.robot), self.message)
+
+    def message(self) -> Health:
+        state, reason = self._service.condition() if self._ready else ("starting", "")
+        return Health(
+            header=self._pub.header(0),
+            service=self._bus.service,
+            state=state,
+            reason=reason,
+            pid=os.getpid(),
+            version=software_version(),
+            uptime_s=time.monotonic() - self._started,
+            counters=self._bus.stats.totals(),
+        )
+
+    def mark_ready(self) -> None:
+        self._ready = True
+        self.publish()
+
+    def publish(self) -> None:
+        self._pub.publish(self.message())
+
+    def loop(self, stop: threading.Event) -> None:
+        while not stop.wait(self._period_s):
+            self.publish()
+
+
+def _parse_args(name: str, argv: Sequence[str] | None) -> argparse.Namespace:
+    parser = argparse.ArgumentParser(prog=f"rtamp-{name}", description=f"reactive-tamp {name} service")
+    parser.add_argument("--config", help="YAML config file")
+    parser.add_argument("--robot", help="robot name (the <robot> key segment)")
+    parser.add_argument("--router", help="zenoh router endpoint, e.g. tcp/127.0.0.1:7447")
+    parser.add_argument(
+        "--set", action="append", default=[], metavar="FIELD=VALUE", help="override a config field"
+    )
+    return parser.parse_args(argv)
+
+
+def _install_signals(stop: threading.Event) -> None:
+    def on_signal(signum: int, _frame: object) -> None:
+        log.info("received %s, stopping", signal.Signals(signum).name)
+        stop.set()
+
+    signal.signal(signal.SIGTERM, on_signal)
+    signal.signal(signal.SIGINT, on_signal)
+
+
+def main_for(service_type: type[Service], argv: Sequence[str] | None = None) -> int:
+    """Entry point body of a service process; returns the exit status."""
+    args = _parse_args(service_type.name, argv)
+    overrides = list(args.set)
+    if args.robot:
+        overrides.append(f"robot={args.robot}")
+    if args.router:
+        overrides.append(f"bus.router={args.router}")
+    try:
+        config = load_config(service_type.Config, args.config, overrides)
+    except RtampError as err:
+        print(f"rtamp-{service_type.name}: {err}", file=sys.stderr)
+        return 2
+    logging.basicConfig(
+        level=config.log_level.upper(),
+        format=f"%(asctime)s {service_type.name} %(levelname)s %(name)s: %(message)s",
+    )
+    sys.setswitchinterval(0.001)
+    stop = threading.Event()
+    _install_signals(stop)
+    try:
+        return _serve(service_type, config, stop)
+    except RtampError as err:
+        log.error("%s", err)
+        return 1
+
+
+def _serve(service_type: type[Service], config: ServiceConfig, stop: threading.Event) -> int:
+    with Bus(config.bus, config.robot, service_type.name) as bus:
+        service = service_type(config, bus)
+        health = _Health(bus, service, config.health_period_s)
+        health.publish()
+        service.setup()
+        try:
+            bus.declare_alive()
+            health.mark_ready()
+            log.info("%s ready on %s (robot %s)", service_type.name, config.bus.router, config.robot)
+            beat = threading.Thread(target=health.loop, args=(stop,), name="health", daemon=True)
+            beat.start()
+            service.run(stop)
+            stop.set()
+            beat.join()
+        finally:
+            service.shutdown()
+    log.info("%s stopped", service_type.name)
+    return 0

@@ -1,0 +1,195 @@
+"""The one place key expressions are built, and the catalogue of every topic.
+
+Layout: ``rt/<robot>/<service>/<topic>``. Liveliness tokens live under the
+verbatim chunk ``rt/<robot>/@alive/<service>``, which ``rt/<robot>/**`` does not
+match, so the recorder never records tokens. A topic is named by the service
+that publishes it; its message type is fixed here, so a publisher and a
+subscriber cannot disagree on it.
+"""
+
+from __future__ import annotations
+
+from typing import Any, NamedTuple
+
+from common.errors import KeyError_
+from common.messages import (
+    DetectorVerdict,
+    ExpectedState,
+    GripperCommand,
+    Health,
+    Injection,
+    InjectionResult,
+    JointTrajectorySegment,
+    MonitorCommand,
+    MonitorStatus,
+    ObservedState,
+    OperatorAnswer,
+    OperatorRequest,
+    Plan,
+    PlanFailure,
+    PlanRequest,
+    PlanUpdate,
+    PlanUpdateResult,
+    PolicyResult,
+    ReactionRequest,
+    StepEvent,
+    TickAck,
+)
+
+__all__ = [
+    "ROOT",
+    "SERVICES",
+    "TOPICS",
+    "Topic",
+    "alive_key",
+    "alive_pattern",
+    "check_segment",
+    "health_topic",
+    "key",
+    "robot_pattern",
+    "tick_ack_topic",
+    "topic_by_key",
+]
+
+ROOT = "rt"
+ALIVE = "@alive"
+
+SERVICES: tuple[str, ...] = (
+    "router",
+    "recorder",
+    "twin",
+    "planner",
+    "executor",
+    "reactivity",
+    "detector",
+)
+"""The processes of a stack; ``operator`` (CLI, scenario runner) and ``replay`` publish too."""
+
+_FORBIDDEN = set("/*$?#")
+
+
+def check_segment(segment: str, what: str = "segment") -> str:
+    """Refuse a key segment that would change the meaning of a key expression."""
+    if not segment:
+        raise KeyError_(f"{what} is empty; use a name such as 'sim' or 'twin'")
+    bad = sorted(_FORBIDDEN.intersection(segment))
+    if bad or segment.startswith("@"):
+        shown = "".join(bad) or "@"
+        raise KeyError_(
+            f"{what} {segment!r} contains {shown!r}; names are plain words without / * $ ? # or a leading @"
+        )
+    return segment
+
+
+def key(robot: str, service: str, topic: str) -> str:
+    """``rt/<robot>/<service>/<topic>``, with every segment checked."""
+    return "/".join(
+        (
+            ROOT,
+            check_segment(robot, "robot"),
+            check_segment(service, "service"),
+            check_segment(topic, "topic"),
+        )
+    )
+
+
+def robot_pattern(robot: str) -> str:
+    """Everything one robot publishes (tokens excluded): ``rt/<robot>/**``."""
+    return f"{ROOT}/{check_segment(robot, 'robot')}/**"
+
+
+def alive_key(robot: str, service: str) -> str:
+    """The liveliness token of one service."""
+    return f"{ROOT}/{check_segment(robot, 'robot')}/{ALIVE}/{check_segment(service, 'service')}"
+
+
+def alive_pattern(robot: str = "*") -> str:
+    """Tokens of every service of a robot (``*`` for all robots)."""
+    robot = robot if robot == "*" else check_segment(robot, "robot")
+    return f"{ROOT}/{robot}/{ALIVE}/*"
+
+
+class Topic(NamedTuple):
+    """A topic: who publishes it, its name, and the one message type it carries."""
+
+    service: str
+    name: str
+    type: Any
+
+    def key(self, robot: str) -> str:
+        return key(robot, self.service, self.name)
+
+    @property
+    def id(self) -> str:
+        """``service/name``, how the deploy graph refers to a topic."""
+        return f"{self.service}/{self.name}"
+
+
+def health_topic(service: str) -> Topic:
+    """Each process publishes its health here and answers queries on the same key."""
+    return Topic(check_segment(service, "service"), "health", Health)
+
+
+def tick_ack_topic(service: str) -> Topic:
+    """Each clocked service acknowledges lockstep ticks on its own topic."""
+    return Topic(check_segment(service, "service"), "tick_ack", TickAck)
+
+
+OBSERVED = Topic("twin", "observed", ObservedState)
+INJECTION_RESULT = Topic("twin", "injection_result", InjectionResult)
+PLAN = Topic("planner", "plan", Plan)
+PLAN_FAILURE = Topic("planner", "plan_failure", PlanFailure)
+PLAN_UPDATE = Topic("planner", "update", PlanUpdate)
+POLICY_RESULT = Topic("planner", "policy_result", PolicyResult)
+EXPECTED = Topic("executor", "expected", ExpectedState)
+STEP_EVENT = Topic("executor", "step_event", StepEvent)
+JOINT_COMMAND = Topic("executor", "joint_command", JointTrajectorySegment)
+GRIPPER_COMMAND = Topic("executor", "gripper_command", GripperCommand)
+MONITOR_COMMAND = Topic("executor", "monitor_command", MonitorCommand)
+UPDATE_RESULT = Topic("executor", "update_result", PlanUpdateResult)
+OPERATOR_REQUEST = Topic("executor", "operator_request", OperatorRequest)
+REACTION = Topic("reactivity", "reaction", ReactionRequest)
+MONITOR_STATUS = Topic("reactivity", "monitor_status", MonitorStatus)
+VERDICT = Topic("detector", "verdict", DetectorVerdict)
+INJECTION = Topic("operator", "injection", Injection)
+OPERATOR_ANSWER = Topic("operator", "answer", OperatorAnswer)
+PLAN_REQUEST = Topic("operator", "plan_request", PlanRequest)
+
+TOPICS: dict[str, Topic] = {
+    t.id: t
+    for t in (
+        OBSERVED,
+        INJECTION_RESULT,
+        PLAN,
+        PLAN_FAILURE,
+        PLAN_UPDATE,
+        POLICY_RESULT,
+        EXPECTED,
+        STEP_EVENT,
+        JOINT_COMMAND,
+        GRIPPER_COMMAND,
+        MONITOR_COMMAND,
+        UPDATE_RESULT,
+        OPERATOR_REQUEST,
+        REACTION,
+        MONITOR_STATUS,
+        VERDICT,
+        INJECTION,
+        OPERATOR_ANSWER,
+        PLAN_REQUEST,
+    )
+}
+"""Fixed topics by ``service/name``; per-service ``health`` and ``tick_ack`` come from functions."""
+
+
+def topic_by_key(key_expr: str) -> Topic | None:
+    """The catalogued topic a concrete key belongs to, whatever its robot."""
+    parts = key_expr.split("/")
+    if len(parts) != 4 or parts[0] != ROOT:
+        return None
+    service, name = parts[2], parts[3]
+    if name == "health":
+        return health_topic(service)
+    if name == "tick_ack":
+        return tick_ack_topic(service)
+    return TOPICS.get(f"{service}/{name}")

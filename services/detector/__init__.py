@@ -1,0 +1,1 @@
+"""The detector service: the learned failure detector."""

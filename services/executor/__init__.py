@@ -1,0 +1,1 @@
+"""The executor service: runs plans step by step and publishes the expected state."""

@@ -1,0 +1,15 @@
+"""The executor service loop on the bus.
+
+It joins the bus, reports health and liveliness and stops cleanly; its domain
+logic (execution) lands with the issue that builds it, on this same lifecycle.
+"""
+
+from __future__ import annotations
+
+from common.runtime import Service
+
+__all__ = ["ExecutorService"]
+
+
+class ExecutorService(Service):
+    name = "executor"

@@ -1,0 +1,1 @@
+"""The reactivity service: Reaction Templates: monitors, reaction selection, escalation."""

@@ -1,0 +1,1 @@
+"""The recorder service: writes everything a robot publishes to MCAP."""

@@ -1,0 +1,1 @@
+"""The router service: the zenoh router every other process connects to."""

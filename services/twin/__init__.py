@@ -1,0 +1,1 @@
+"""The twin service: the MuJoCo digital twin (observed state, fault injection)."""
