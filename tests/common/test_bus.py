@@ -1,0 +1,166 @@
+"""The typed bus between real processes on a private router."""
+
+from __future__ import annotations
+
+import os
+import signal
+import threading
+import time
+
+import pytest
+import zenoh
+
+from common import codec
+from common.bus import Bus, BusConfig, encoding_for
+from common.errors import BusError
+from common.messages import Header, Health, JointState, ObservedState, TickAck
+from common.topics import OBSERVED, health_topic, tick_ack_topic
+from tests.procs import Proc, wait_for
+
+
+class Inbox:
+    """Collects messages delivered on zenoh's threads."""
+
+    def __init__(self) -> None:
+        self.items: list = []
+        self._lock = threading.Lock()
+
+    def __call__(self, msg) -> None:
+        with self._lock:
+            self.items.append(msg)
+
+    def __len__(self) -> int:
+        with self._lock:
+            return len(self.items)
+
+
+def observed(seq: int) -> ObservedState:
+    return ObservedState(
+        header=Header(robot="sim", seq=seq, stamp_ns=seq * 2_000_000),
+        joints=JointState(names=["j1", "j2"], positions=[0.1 * seq, 0.2], velocities=[0.0, 0.0]),
+    )
+
+
+@pytest.fixture
+def ticker(router, tmp_path):
+    proc = Proc.module("tests.peers.ticker", "--router", router, log=tmp_path / "ticker.log")
+    with Bus(BusConfig(router=router), "sim", "probe") as probe:
+        wait_for(lambda: ("sim", "ticker") in probe.alive() or not proc.alive())
+    assert proc.alive(), proc.output()
+    yield proc
+    assert proc.stop() == 0, proc.output()
+
+
+def test_two_processes_exchange_typed_messages(bus, ticker):
+    acks = Inbox()
+    bus.subscribe(tick_ack_topic("ticker"), acks)
+    pub = bus.publisher(OBSERVED)
+    for seq in range(5):
+        pub.publish(observed(seq))
+    wait_for(lambda: len(acks) == 5)
+    assert all(isinstance(a, TickAck) for a in acks.items)
+    assert [a.stamp_ns for a in acks.items] == [seq * 2_000_000 for seq in range(5)]
+
+
+def test_malformed_payloads_are_counted_and_logged_and_good_ones_still_handled(bus, ticker):
+    acks = Inbox()
+    bus.subscribe(tick_ack_topic("ticker"), acks)
+    key = OBSERVED.key("sim")
+    good = codec.encode(observed(1))
+    wrong_type = codec.encode(Health(header=Header("sim", 0, 0), service="x", state="ready"))
+    bus.session.put(key, os.urandom(64), encoding=encoding_for(ObservedState))
+    bus.session.put(key, wrong_type, encoding=encoding_for(Health))
+    bus.session.put(key, good[:-5], encoding=encoding_for(ObservedState))
+    bus.session.put(key, b"\xc1", encoding=zenoh.Encoding.ZENOH_BYTES)
+    bus.publisher(OBSERVED).publish(observed(7))
+    wait_for(lambda: len(acks) == 1)
+    assert acks.items[0].stamp_ns == 7 * 2_000_000
+
+    def decode_errors() -> int:
+        replies = bus.query(health_topic("ticker").key("sim"))
+        return replies[0][1].counters["decode_errors"] if replies else 0
+
+    wait_for(lambda: decode_errors() == 4)
+    assert ticker.alive()
+    log = ticker.output()
+    assert log.count("dropped a payload that does not decode") == 4
+    assert key in log and "expected ObservedState, the sample says it is Health" in log
+
+
+def test_publishing_the_wrong_type_on_a_topic_is_refused(bus):
+    pub = bus.publisher(OBSERVED)
+    with pytest.raises(BusError, match="carries ObservedState, not TickAck"):
+        pub.publish(TickAck(header=Header("sim", 0, 0), service="x", stamp_ns=0))
+
+
+def test_a_failing_callback_is_counted_and_the_subscription_keeps_working(bus):
+    got = Inbox()
+
+    def handler(msg: ObservedState) -> None:
+        if msg.header.seq == 0:
+            raise RuntimeError("boom")
+        got(msg)
+
+    bus.subscribe(OBSERVED, handler)
+    pub = bus.publisher(OBSERVED)
+    time.sleep(0.1)
+    pub.publish(observed(0))
+    pub.publish(observed(1))
+    wait_for(lambda: len(got) == 1)
+    assert bus.stats.totals()["callback_errors"] == 1
+
+
+def test_liveliness_is_seen_when_a_service_is_ready_and_lost_when_it_dies(router, tmp_path, bus):
+    events = Inbox()
+    bus.watch_alive(lambda robot, service, alive: events((robot, service, alive)))
+    proc = Proc.module("services.twin", "--router", router, log=tmp_path / "twin.log")
+    try:
+        wait_for(lambda: ("sim", "twin", True) in events.items)
+        proc.signal(signal.SIGKILL)
+        wait_for(lambda: ("sim", "twin", False) in events.items, timeout=3)
+    finally:
+        proc.stop()
+
+
+@pytest.mark.parametrize("sig", [signal.SIGTERM, signal.SIGINT])
+def test_a_service_stops_cleanly_on_signal(router, tmp_path, bus, sig):
+    proc = Proc.module("services.planner", "--router", router, log=tmp_path / "planner.log")
+    wait_for(lambda: ("sim", "planner") in bus.alive())
+    started = time.monotonic()
+    proc.signal(sig)
+    assert proc.popen.wait(5) == 0, proc.output()
+    assert time.monotonic() - started < 3
+    assert "planner stopped" in proc.output()
+    proc.stop()
+
+
+def test_health_is_ready_once_the_service_is_up(router, tmp_path, bus):
+    proc = Proc.module("services.executor", "--router", router, log=tmp_path / "executor.log")
+    try:
+        wait_for(lambda: bus.query(health_topic("executor").key("sim")))
+        ((key, health),) = bus.query(health_topic("executor").key("sim"))
+        assert key == "rt/sim/executor/health"
+        assert health.state == "ready" and health.service == "executor" and health.pid == proc.popen.pid
+    finally:
+        assert proc.stop() == 0
+
+
+def test_a_bad_config_field_is_named_and_the_service_refuses_to_start(router, tmp_path):
+    proc = Proc.module(
+        "services.twin", "--router", router, "--set", "bus.lease_ms=oops", log=tmp_path / "t.log"
+    )
+    assert proc.popen.wait(10) == 2
+    assert "$.bus.lease_ms" in proc.output()
+    proc.stop()
+
+
+def test_close_is_idempotent(router):
+    b = Bus(BusConfig(router=router), "sim", "x")
+    b.close()
+    b.close()
+    assert b.session.is_closed()
+
+
+def test_an_unreachable_router_is_a_clear_error():
+    with pytest.raises(BusError, match="cannot open zenoh session"):
+        Bus(BusConfig(router="tcp/127.0.0.1:1", connect_timeout_ms=200), "sim", "x")
