@@ -1,9 +1,42 @@
-"""rtamp commands: bench."""
+"""``rtamp bench``: benchmarks that print each figure beside a baseline from the same run."""
 
 from __future__ import annotations
 
+import sys
+from typing import Annotated
+
+import msgspec
 import typer
+from rich.console import Console
+from rich.table import Table
+
+__all__ = ["register"]
+
+bench_app = typer.Typer(
+    help="Benchmarks (ratios against baselines measured in the same run).", no_args_is_help=True
+)
+
+
+@bench_app.command("bus")
+def bus(
+    as_json: Annotated[bool, typer.Option("--json", help="print the figures as JSON")] = False,
+    rounds: Annotated[int, typer.Option(help="latency round trips")] = 2000,
+    flood: Annotated[int, typer.Option(help="messages for the throughput test")] = 50000,
+    recorded: Annotated[int, typer.Option(help="messages for the recorder test")] = 40000,
+) -> None:
+    """Typed bus vs raw zenoh: latency, throughput, recorder rate, codec cost."""
+    from benchmarks.bus import run
+
+    figures = run(rounds=rounds, flood=flood, recorded=recorded)
+    if as_json:
+        sys.stdout.write(msgspec.json.encode(figures).decode() + "\n")
+        return
+    table = Table("group", "figure", "value", title="rtamp bench bus")
+    for group, values in figures.items():
+        for name, value in values.items():
+            table.add_row(group, name, f"{value:,.3f}" if isinstance(value, float) else str(value))
+    Console().print(table)
 
 
 def register(app: typer.Typer) -> None:
-    """Add this module's commands to ``app``."""
+    app.add_typer(bench_app, name="bench")

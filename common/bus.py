@@ -85,13 +85,24 @@ def schema_of(sample: zenoh.Sample) -> str | None:
 
 
 class BusStats:
-    """Counters a service exposes in its health: bad payloads and failing callbacks, per key."""
+    """Counters a service exposes in its health: samples received, bad payloads, failing callbacks.
+
+    ``received`` is counted per subscription by the one zenoh thread that serves
+    it, so the hot path takes no lock; errors are rare and counted per key.
+    """
 
     def __init__(self) -> None:
         self._lock = threading.Lock()
+        self._received: list[list[int]] = []
         self.decode_errors: Counter[str] = Counter()
         self.callback_errors: Counter[str] = Counter()
-        self.received: Counter[str] = Counter()
+
+    def receive_counter(self) -> list[int]:
+        """A one-element counter for one subscription's callback to increment."""
+        cell = [0]
+        with self._lock:
+            self._received.append(cell)
+        return cell
 
     def count(self, counter: Counter[str], key: str) -> int:
         with self._lock:
@@ -101,7 +112,7 @@ class BusStats:
     def totals(self) -> dict[str, int]:
         with self._lock:
             return {
-                "received": sum(self.received.values()),
+                "received": sum(cell[0] for cell in self._received),
                 "decode_errors": sum(self.decode_errors.values()),
                 "callback_errors": sum(self.callback_errors.values()),
             }
@@ -184,30 +195,65 @@ class Bus:
 
     def subscribe_key(self, key_expr: str, type_: type[M], callback: Callable[[M], None]) -> zenoh.Subscriber:
         """Like :meth:`subscribe` for any key expression whose samples are all ``type_``."""
+        expected = encoding_for(type_)
         name = type_.__name__
 
-        def on_sample(sample: zenoh.Sample) -> None:
-            key = str(sample.key_expr)
-            self.stats.count(self.stats.received, key)
+        def decode(sample: zenoh.Sample) -> M:
+            if sample.encoding != expected and schema_of(sample) not in (None, name):
+                raise DecodeError(f"expected {name}, the sample says it is {schema_of(sample)}")
+            return codec.decode(sample.payload.to_bytes(), type_)
+
+        return self._subscribe_decoded(key_expr, decode, lambda _key, msg: callback(msg))
+
+    def subscribe_any(
+        self, key_expr: str, callback: Callable[[str, msgspec.Struct], None]
+    ) -> zenoh.Subscriber:
+        """Receive ``(key, message)`` of any registered type, decoded by the type its encoding names.
+
+        For the recorder and introspection, which take every topic; a sample that
+        names no type, or does not decode as the one it names, is counted and skipped.
+        """
+
+        def decode(sample: zenoh.Sample) -> msgspec.Struct:
             schema = schema_of(sample)
+            if schema is None:
+                raise DecodeError(f"the encoding {sample.encoding} names no message type")
+            return codec.decode_named(sample.payload.to_bytes(), schema)
+
+        return self._subscribe_decoded(key_expr, decode, callback)
+
+    def _subscribe_decoded(
+        self,
+        key_expr: str,
+        decode: Callable[[zenoh.Sample], Any],
+        callback: Callable[[str, Any], None],
+    ) -> zenoh.Subscriber:
+        """The one decode-count-deliver path of every typed subscription."""
+        received = self.stats.receive_counter()
+
+        def on_sample(sample: zenoh.Sample) -> None:
+            received[0] += 1
             try:
-                if schema is not None and schema != name:
-                    raise DecodeError(f"expected {name}, the sample says it is {schema}")
-                msg = codec.decode(sample.payload.to_bytes(), type_)
+                msg = decode(sample)
             except DecodeError as err:
+                key = str(sample.key_expr)
                 self._report(self.stats.decode_errors, key, f"dropped a payload that does not decode: {err}")
                 return
-            self._deliver(key, callback, msg)
+            try:
+                callback(str(sample.key_expr), msg)
+            except Exception as err:  # one failing handler must not stop the session's thread
+                self._callback_failed(str(sample.key_expr), err)
 
         return self._declare(self.session.declare_subscriber(key_expr, on_sample))
 
     def subscribe_raw(self, key_expr: str, callback: Callable[[zenoh.Sample], None]) -> zenoh.Subscriber:
         """Receive raw samples (recorder, introspection); callback errors are still contained."""
 
+        received = self.stats.receive_counter()
+
         def on_sample(sample: zenoh.Sample) -> None:
-            key = str(sample.key_expr)
-            self.stats.count(self.stats.received, key)
-            self._deliver(key, callback, sample)
+            received[0] += 1
+            self._deliver(str(sample.key_expr), callback, sample)
 
         return self._declare(self.session.declare_subscriber(key_expr, on_sample))
 
@@ -287,8 +333,11 @@ class Bus:
         try:
             callback(*args)
         except Exception as err:  # one failing handler must not stop the session's thread
-            log.exception("callback for %s failed", key)
-            self._report(self.stats.callback_errors, key, f"callback failed: {err!r}", logged=True)
+            self._callback_failed(key, err)
+
+    def _callback_failed(self, key: str, err: Exception) -> None:
+        log.error("callback for %s failed", key, exc_info=err)
+        self._report(self.stats.callback_errors, key, f"callback failed: {err!r}", logged=True)
 
     def _report(self, counter: Counter[str], key: str, text: str, *, logged: bool = False) -> None:
         n = self.stats.count(counter, key)

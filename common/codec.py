@@ -2,12 +2,17 @@
 
 Decoders are cached per type (building one is far costlier than using it).
 Every decode validates: types, constraints, and finiteness of every float.
-Encoding validates too (by decoding what it produced), because a NaN that
-leaves a process is a NaN some other process has to explain.
+Encoding refuses non-finite numbers too, because a NaN that leaves a process is
+a NaN some other process has to explain. A full validating decode on every
+publish would double the cost of the hot path, so encoding scans the msgpack
+bytes for the one pattern a non-finite float64 can have (marker 0xcb, then an
+all-ones exponent) and only on a hit decodes, which names the field or, for a
+byte pattern that merely looks alike, lets the message through.
 """
 
 from __future__ import annotations
 
+import re
 from functools import cache
 from typing import Any, TypeVar
 
@@ -35,6 +40,8 @@ def _json_decoder(type_: Any) -> msgspec.json.Decoder:
 
 
 _MSGPACK = msgspec.msgpack.Encoder()
+_MAYBE_NON_FINITE = re.compile(rb"\xcb[\x7f\xff][\xf0-\xff]")
+"""msgpack float64 whose exponent bits are all ones: NaN or an infinity (or a look-alike)."""
 _JSON = msgspec.json.Encoder()
 
 
@@ -74,9 +81,9 @@ def decode_named(data: bytes | memoryview, name: str) -> msgspec.Struct:
 
 
 def encode(msg: msgspec.Struct, *, check: bool = True) -> bytes:
-    """Encode to msgpack; with ``check``, refuse what the receiving side would refuse."""
+    """Encode to msgpack; with ``check``, refuse non-finite numbers, naming the field."""
     data = _MSGPACK.encode(msg)
-    if check:
+    if check and _MAYBE_NON_FINITE.search(data):
         decode(data, type(msg))
     return data
 

@@ -1,0 +1,231 @@
+"""Bus benchmarks: the typed layer against raw zenoh bytes, measured in the same run.
+
+Each figure is printed beside its baseline with a ``*_ratio`` field, because
+these machines are noisy and only a ratio measured in one run means anything.
+Every measurement runs through a private router, between separate processes.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import statistics
+import sys
+import tempfile
+import threading
+import time
+import timeit
+from collections.abc import Iterator
+from contextlib import contextmanager
+from pathlib import Path
+from typing import Any
+
+import msgspec
+import zenoh
+from mcap.reader import make_reader
+
+from benchmarks.payloads import observed_state
+from benchmarks.peer import FLOOD, PING, PONG, peer_name
+from common import codec
+from common.bus import Bus, BusConfig, encoding_for
+from common.messages import ObservedState
+from common.procs import PYTHON, Proc, free_port, port_is_listening, wait_for
+
+__all__ = ["run"]
+
+
+@contextmanager
+def _process(args: list[str], log: Path) -> Iterator[Proc]:
+    proc = Proc(args, log)
+    try:
+        yield proc
+    finally:
+        proc.stop()
+
+
+@contextmanager
+def _router(work: Path) -> Iterator[str]:
+    port = free_port()
+    endpoint = f"tcp/127.0.0.1:{port}"
+    with _process([PYTHON, "-m", "services.router", "--router", endpoint], work / "router.log"):
+        wait_for(lambda: port_is_listening(port), timeout=15)
+        yield endpoint
+
+
+def _wait_alive(bus: Bus, service: str) -> None:
+    wait_for(lambda: ("sim", service) in bus.alive(), timeout=15)
+
+
+def _percentile(values: list[float], q: float) -> float:
+    ordered = sorted(values)
+    return ordered[min(len(ordered) - 1, round(q * (len(ordered) - 1)))]
+
+
+def _peer(router: str, work: Path, mode: str, typed: bool, *extra: str) -> Proc:
+    args = [PYTHON, "-m", "benchmarks.peer", mode, "--router", router, *extra]
+    return Proc(args + (["--typed"] if typed else []), work / f"{peer_name(mode, typed)}.log")
+
+
+def _latency(bus: Bus, router: str, work: Path, rounds: int) -> dict[bool, dict[str, float]]:
+    """Round trips ping -> peer -> pong in microseconds, raw and typed alternating round by round.
+
+    Alternating puts both variants under the same momentary load, which on a
+    noisy machine matters more than any other precaution.
+    """
+    peers = [_peer(router, work, "echo", typed) for typed in (False, True)]
+    try:
+        for typed in (False, True):
+            _wait_alive(bus, peer_name("echo", typed))
+        got = threading.Event()
+        msg = observed_state(0)
+        payload = codec.encode(msg)
+        typed_ping = bus.publisher(PING[True])
+        raw_ping = bus.session.declare_publisher(PING[False].key("sim"), encoding=encoding_for(ObservedState))
+        bus.subscribe(PONG[True], lambda _m: got.set())
+        bus.subscribe_raw(PONG[False].key("sim"), lambda _s: got.set())
+        send = {True: lambda: typed_ping.publish(msg), False: lambda: raw_ping.put(payload)}
+        samples: dict[bool, list[float]] = {False: [], True: []}
+        for i in range(rounds + 100):
+            for typed in (False, True):
+                got.clear()
+                start = time.perf_counter()
+                send[typed]()
+                if not got.wait(2.0):
+                    raise RuntimeError(f"no pong for ping {i} ({'typed' if typed else 'raw'})")
+                if i >= 100:
+                    samples[typed].append((time.perf_counter() - start) * 1e6)
+    finally:
+        for peer in peers:
+            peer.stop()
+    return {
+        typed: {"p50_us": statistics.median(s), "p99_us": _percentile(s, 0.99)}
+        for typed, s in samples.items()
+    }
+
+
+def _throughput(bus: Bus, router: str, work: Path, typed: bool, count: int) -> dict[str, float]:
+    """One-way messages per second received by the peer, publisher sending flat out.
+
+    Both variants block on congestion rather than drop, so both deliver every
+    message and the rates compare like with like.
+    """
+    msgs = [observed_state(i) for i in range(count)]
+    peer = _peer(router, work, "count", typed, "--expected", str(count))
+    try:
+        _wait_alive(bus, peer_name("count", typed))
+        if typed:
+            pub = bus.publisher(FLOOD)
+            for m in msgs:
+                pub.publish(m)
+        else:
+            raw = bus.session.declare_publisher(
+                FLOOD.key("sim"),
+                encoding=encoding_for(ObservedState),
+                congestion_control=zenoh.CongestionControl.BLOCK,
+            )
+            for payload in [codec.encode(m) for m in msgs]:
+                raw.put(payload)
+        peer.popen.wait(60)
+        result = json.loads(peer.output().strip().splitlines()[-1])
+    finally:
+        peer.stop()
+    rate = result["count"] / result["span_s"] if result["span_s"] else 0.0
+    return {"msgs_per_s": rate, "received": result["count"], "lost": count - result["count"]}
+
+
+def _recorder(bus: Bus, router: str, work: Path, count: int) -> dict[str, float]:
+    """Messages per second the recorder writes to MCAP, and how many it lost (must be 0)."""
+    out = work / "recordings"
+    args = [PYTHON, "-m", "services.recorder", "--router", router]
+    args += ["--set", f"directory={out}", "--set", "file=bench.mcap"]
+    with _process(args, work / "recorder.log") as rec:
+        _wait_alive(bus, "recorder")
+        pub = bus.publisher(FLOOD)
+        for m in [observed_state(i) for i in range(count)]:
+            pub.publish(m)
+        time.sleep(1.5)
+        rec.signal(signal.SIGTERM)
+        rec.popen.wait(30)
+    with open(out / "bench.mcap", "rb") as f:
+        times = [m.log_time for _s, ch, m in make_reader(f).iter_messages() if ch.topic == FLOOD.key("sim")]
+    span_s = (times[-1] - times[0]) / 1e9 if len(times) > 1 else 0.0
+    return {
+        "msgs_per_s": len(times) / span_s if span_s else 0.0,
+        "recorded": len(times),
+        "lost": count - len(times),
+    }
+
+
+def _codec() -> dict[str, float]:
+    """Per-message encode/decode cost of the typed codec against untyped msgspec."""
+    msg = observed_state(1)
+    raw = codec.encode(msg)
+    plain = msgspec.to_builtins(msg)
+    n = 20000
+
+    def per_call(fn: Any) -> float:
+        return min(timeit.repeat(fn, number=n, repeat=5)) / n * 1e6
+
+    return {
+        "encode_us": per_call(lambda: codec.encode(msg)),
+        "encode_baseline_us": per_call(lambda: msgspec.msgpack.encode(plain)),
+        "decode_us": per_call(lambda: codec.decode(raw, ObservedState)),
+        "decode_baseline_us": per_call(lambda: msgspec.msgpack.decode(raw)),
+        "bytes": len(raw),
+    }
+
+
+def _ratio(value: float, baseline: float) -> float:
+    return round(value / baseline, 3) if baseline else float("nan")
+
+
+def run(rounds: int = 2000, flood: int = 50000, recorded: int = 40000) -> dict[str, Any]:
+    """Run every bus benchmark once; figures beside baselines, with ratios."""
+    sys.setswitchinterval(0.001)
+    with tempfile.TemporaryDirectory(prefix="rtamp-bench-") as tmp:
+        work = Path(tmp)
+        with _router(work) as router, Bus(BusConfig(router=router), "sim", "bench") as bus:
+            latency = _latency(bus, router, work, rounds)
+            lat_raw, lat_typed = latency[False], latency[True]
+            thr_raw = _throughput(bus, router, work, False, flood)
+            thr_typed = _throughput(bus, router, work, True, flood)
+            rec = _recorder(bus, router, work, recorded)
+        codec_figures = _codec()
+    return {
+        "machine": {"cpus": os.cpu_count(), "python": sys.version.split()[0]},
+        "latency": {
+            "typed_p50_us": lat_typed["p50_us"],
+            "raw_p50_us": lat_raw["p50_us"],
+            "p50_ratio": _ratio(lat_typed["p50_us"], lat_raw["p50_us"]),
+            "typed_p99_us": lat_typed["p99_us"],
+            "raw_p99_us": lat_raw["p99_us"],
+            "p99_ratio": _ratio(lat_typed["p99_us"], lat_raw["p99_us"]),
+            "target_ratio": 1.5,
+        },
+        "throughput": {
+            "typed_msgs_per_s": thr_typed["msgs_per_s"],
+            "raw_msgs_per_s": thr_raw["msgs_per_s"],
+            "msgs_per_s_ratio": _ratio(thr_typed["msgs_per_s"], thr_raw["msgs_per_s"]),
+            "typed_lost": thr_typed["lost"],
+            "raw_lost": thr_raw["lost"],
+            "message_bytes": codec_figures["bytes"],
+            "target_msgs_per_s": 50000,
+        },
+        "recorder": {
+            "msgs_per_s": rec["msgs_per_s"],
+            "raw_msgs_per_s": thr_raw["msgs_per_s"],
+            "msgs_per_s_ratio": _ratio(rec["msgs_per_s"], thr_raw["msgs_per_s"]),
+            "recorded": rec["recorded"],
+            "lost": rec["lost"],
+            "target_msgs_per_s": 20000,
+        },
+        "codec": {
+            "encode_us": codec_figures["encode_us"],
+            "encode_baseline_us": codec_figures["encode_baseline_us"],
+            "encode_ratio": _ratio(codec_figures["encode_us"], codec_figures["encode_baseline_us"]),
+            "decode_us": codec_figures["decode_us"],
+            "decode_baseline_us": codec_figures["decode_baseline_us"],
+            "decode_ratio": _ratio(codec_figures["decode_us"], codec_figures["decode_baseline_us"]),
+        },
+    }

@@ -1,0 +1,87 @@
+"""The far end of the bus benchmarks, a separate process: echoes or counts what it receives.
+
+``raw`` handles bytes exactly as zenoh delivers them (the baseline); ``typed``
+goes through the project's bus (decode into the Struct, encode on the way
+back), so the difference between the two is what the typed layer costs.
+"""
+
+from __future__ import annotations
+
+import argparse
+import signal
+import sys
+import threading
+import time
+
+import msgspec
+
+from common.bus import Bus, BusConfig
+from common.messages import ObservedState
+from common.topics import Topic
+
+__all__ = ["FLOOD", "PING", "PONG", "peer_name"]
+
+PING = {True: Topic("bench", "ping", ObservedState), False: Topic("bench", "raw_ping", ObservedState)}
+PONG = {True: Topic("bench", "pong", ObservedState), False: Topic("bench", "raw_pong", ObservedState)}
+FLOOD = Topic("bench", "flood", ObservedState)
+
+
+def peer_name(mode: str, typed: bool) -> str:
+    """The liveliness name of a peer, so a typed and a raw peer can run side by side."""
+    return f"bench_{mode}_{'typed' if typed else 'raw'}"
+
+
+def _echo(bus: Bus, typed: bool) -> None:
+    if typed:
+        bus.subscribe(PING[True], bus.publisher(PONG[True]).publish)
+    else:
+        pong = bus.session.declare_publisher(PONG[False].key("sim"))
+        bus.subscribe_raw(PING[False].key("sim"), lambda s: pong.put(s.payload))
+
+
+def _count(bus: Bus, typed: bool, expected: int, done: threading.Event) -> list[float]:
+    stamps: list[float] = []
+
+    def on_any(_msg: object) -> None:
+        stamps.append(time.perf_counter())
+        if len(stamps) == expected:
+            done.set()
+
+    if typed:
+        bus.subscribe(FLOOD, on_any)
+    else:
+        bus.subscribe_raw(FLOOD.key("sim"), on_any)
+    return stamps
+
+
+def main() -> int:
+    parser = argparse.ArgumentParser()
+    parser.add_argument("mode", choices=["echo", "count"])
+    parser.add_argument("--typed", action="store_true")
+    parser.add_argument("--router", required=True)
+    parser.add_argument("--expected", type=int, default=0)
+    parser.add_argument("--idle-s", type=float, default=3.0)
+    args = parser.parse_args()
+    sys.setswitchinterval(0.001)
+    with Bus(BusConfig(router=args.router), "sim", peer_name(args.mode, args.typed)) as bus:
+        done = threading.Event()
+        stamps: list[float] = []
+        if args.mode == "echo":
+            _echo(bus, args.typed)
+        else:
+            stamps = _count(bus, args.typed, args.expected, done)
+        bus.declare_alive()
+        if args.mode == "echo":
+            signal.signal(signal.SIGTERM, lambda *_: done.set())
+            done.wait()
+        else:
+            while not done.wait(args.idle_s):
+                if stamps and time.perf_counter() - stamps[-1] > args.idle_s:
+                    break
+            span = stamps[-1] - stamps[0] if len(stamps) > 1 else 0.0
+            print(msgspec.json.encode({"count": len(stamps), "span_s": span}).decode(), flush=True)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
