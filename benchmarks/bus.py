@@ -36,19 +36,10 @@ __all__ = ["run"]
 
 
 @contextmanager
-def _process(args: list[str], log: Path) -> Iterator[Proc]:
-    proc = Proc(args, log)
-    try:
-        yield proc
-    finally:
-        proc.stop()
-
-
-@contextmanager
 def _router(work: Path) -> Iterator[str]:
     port = free_port()
     endpoint = f"tcp/127.0.0.1:{port}"
-    with _process([PYTHON, "-m", "services.router", "--router", endpoint], work / "router.log"):
+    with Proc([PYTHON, "-m", "services.router", "--router", endpoint], work / "router.log"):
         wait_for(lambda: port_is_listening(port), timeout=15)
         yield endpoint
 
@@ -139,7 +130,7 @@ def _recorder(bus: Bus, router: str, work: Path, count: int) -> dict[str, float]
     out = work / "recordings"
     args = [PYTHON, "-m", "services.recorder", "--router", router]
     args += ["--set", f"directory={out}", "--set", "file=bench.mcap"]
-    with _process(args, work / "recorder.log") as rec:
+    with Proc(args, work / "recorder.log") as rec:
         _wait_alive(bus, "recorder")
         pub = bus.publisher(FLOOD)
         for m in [observed_state(i) for i in range(count)]:

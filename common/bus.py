@@ -275,14 +275,11 @@ class Bus:
         for reply in self.session.get(selector, timeout=timeout):
             if reply.ok is None:
                 continue
-            sample = reply.ok
+            sample, schema = reply.ok, schema_of(reply.ok)
             try:
-                out.append(
-                    (
-                        str(sample.key_expr),
-                        codec.decode_named(sample.payload.to_bytes(), schema_of(sample) or ""),
-                    )
-                )
+                if schema is None:
+                    raise DecodeError(f"the reply's encoding {sample.encoding} names no message type")
+                out.append((str(sample.key_expr), codec.decode_named(sample.payload.to_bytes(), schema)))
             except DecodeError as err:
                 self._report(self.stats.decode_errors, str(sample.key_expr), f"bad reply: {err}")
         return out

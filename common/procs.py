@@ -69,7 +69,9 @@ class Proc:
         return cls([PYTHON, "-m", module, *args], log, env)
 
     def output(self) -> str:
-        self._out.flush()
+        """Everything the process wrote so far, also after :meth:`stop`."""
+        if not self._out.closed:
+            self._out.flush()
         return self.log.read_text(errors="replace")
 
     def alive(self) -> bool:
@@ -89,3 +91,9 @@ class Proc:
             code = self.popen.wait()
         self._out.close()
         return code
+
+    def __enter__(self) -> Proc:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.stop()
