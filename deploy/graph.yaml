@@ -1,0 +1,79 @@
+# The process graph of one robot's stack: what runs, what it reads, what it writes.
+#
+# `rtamp up` generates the supervisord configuration from this file (into
+# <run dir>/stack/supervisord.conf) and `cli.graph.check` refuses it if an input
+# has no publisher, a topic is not in common/topics.py, a process publishes under
+# another service's name, or a stated type disagrees with the catalogue.
+#
+# - command: a shell-like line; $python is rtamp's interpreter, $run_dir the run
+#   directory; `--router` and `--robot` are appended from `rtamp up`;
+# - priority: lower starts first and stops last (default 100; equal ones together),
+#   so the router comes up before the services and goes down after them;
+# - subscribes / publishes: topic ids "service/name" (key rt/<robot>/service/name),
+#   optionally `{id: TypeName}` to state the type; every process also publishes
+#   <name>/health, implicitly; "**" means every topic of the robot;
+# - restart: always | on-failure | never (default always); startsecs: seconds up
+#   before supervisord counts a start as good (default 1); env: extra variables;
+# - swap a component with `rtamp up --swap twin='$python -m my.twin'`.
+
+processes:
+  router:
+    command: $python -m services.router
+    priority: 10
+
+  recorder:
+    command: $python -m services.recorder --set directory=$run_dir/recordings
+    subscribes: ["**"]
+
+  twin:
+    command: $python -m services.twin
+    subscribes: [executor/joint_command, executor/gripper_command, operator/injection,
+                 executor/tick_ack, reactivity/tick_ack]
+    publishes:
+      - twin/observed: ObservedState
+      - twin/injection_result: InjectionResult
+
+  planner:
+    command: $python -m services.planner
+    subscribes: [operator/plan_request, reactivity/reaction, twin/observed]
+    publishes:
+      - planner/plan: Plan
+      - planner/update: PlanUpdate
+      - planner/plan_failure: PlanFailure
+      - planner/policy_result: PolicyResult
+
+  executor:
+    command: $python -m services.executor
+    subscribes: [planner/plan, planner/update, twin/observed, reactivity/reaction, operator/answer]
+    publishes:
+      - executor/joint_command: JointTrajectorySegment
+      - executor/gripper_command: GripperCommand
+      - executor/expected: ExpectedState
+      - executor/step_event: StepEvent
+      - executor/monitor_command: MonitorCommand
+      - executor/update_result: PlanUpdateResult
+      - executor/operator_request: OperatorRequest
+      - executor/tick_ack: TickAck
+
+  reactivity:
+    command: $python -m services.reactivity
+    subscribes: [twin/observed, executor/expected, executor/step_event, executor/monitor_command,
+                 executor/update_result, planner/policy_result, detector/verdict]
+    publishes:
+      - reactivity/reaction: ReactionRequest
+      - reactivity/monitor_status: MonitorStatus
+      - reactivity/tick_ack: TickAck
+
+  detector:
+    command: $python -m services.detector
+    subscribes: [twin/observed, executor/step_event]
+    publishes:
+      - detector/verdict: DetectorVerdict
+
+external:
+  operator:
+    about: the rtamp command line and the scenario runner
+    publishes:
+      - operator/plan_request: PlanRequest
+      - operator/injection: Injection
+      - operator/answer: OperatorAnswer

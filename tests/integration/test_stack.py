@@ -1,0 +1,162 @@
+"""The whole stack through supervisord: up, status, a killed service restarted, a swap, down.
+
+Each test runs ``rtamp`` as a subprocess on a private router port and run
+directory, and ``rtamp down`` runs in the fixture's finally, so a failing test
+leaves no process and no port behind.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import threading
+import time
+from collections.abc import Iterator
+from pathlib import Path
+from typing import Any
+
+import pytest
+
+from common.bus import Bus, BusConfig
+from common.messages import Health, ObservedState
+from common.topics import OBSERVED, SERVICES, health_topic
+from tests.fakes.twin import MARK
+from tests.procs import ROOT, free_port, port_is_listening, wait_for
+
+RTAMP = str(Path(sys.executable).parent / "rtamp")
+ROBOT = "sim"
+
+
+class Stack:
+    """One test's stack: its run directory and router port, driven through the CLI."""
+
+    def __init__(self, run_dir: Path, port: int) -> None:
+        self.run_dir = run_dir
+        self.port = port
+        self.router = f"tcp/127.0.0.1:{port}"
+
+    def rtamp(self, *args: str, run_dir: Path | None = None) -> subprocess.CompletedProcess[str]:
+        return subprocess.run(
+            [RTAMP, *args, "--run-dir", str(run_dir or self.run_dir)],
+            cwd=ROOT,
+            capture_output=True,
+            text=True,
+            timeout=60,
+            check=False,
+        )
+
+    def up(self, *args: str) -> subprocess.CompletedProcess[str]:
+        done = self.rtamp("up", "--router", self.router, "--robot", ROBOT, *args)
+        assert done.returncode == 0, done.stdout + done.stderr
+        return done
+
+    def status(self) -> dict[str, Any]:
+        return json.loads(self.rtamp("status", "--json").stdout)
+
+    def bus(self) -> Bus:
+        return Bus(BusConfig(router=self.router), ROBOT, "test")
+
+
+@pytest.fixture
+def stack(tmp_path) -> Iterator[Stack]:
+    s = Stack(tmp_path / "run", free_port())
+    try:
+        yield s
+    finally:
+        s.rtamp("down")
+
+
+def processes_mentioning(text: str) -> list[int]:
+    """Pids of live processes whose command line contains ``text``."""
+    found = []
+    for entry in Path("/proc").iterdir():
+        if not entry.name.isdigit() or int(entry.name) == os.getpid():
+            continue
+        try:
+            cmdline = (entry / "cmdline").read_bytes().replace(b"\0", b" ").decode(errors="replace")
+        except OSError:
+            continue
+        if text in cmdline:
+            found.append(int(entry.name))
+    return found
+
+
+def running(pid: int) -> bool:
+    """True while ``pid`` runs; an exited process its parent has not reaped yet (a zombie) does not."""
+    try:
+        stat = Path(f"/proc/{pid}/stat").read_text()
+    except FileNotFoundError:
+        return False
+    return stat.rpartition(")")[2].split()[0] != "Z"
+
+
+def health_pid(bus: Bus, service: str) -> int | None:
+    replies = bus.query(health_topic(service).key(ROBOT), timeout=0.5)
+    return next((msg.pid for _, msg in replies if isinstance(msg, Health)), None)
+
+
+def test_up_brings_every_process_alive_and_down_leaves_nothing(stack):
+    stack.up()
+    status = stack.status()
+    assert set(status["services"]) == set(SERVICES)
+    assert all(s["alive"] and s["state"] == "RUNNING" for s in status["services"].values()), status
+    assert all(s["health"]["state"] == "ready" for s in status["services"].values()), status
+    again = stack.rtamp("up", "--router", stack.router)
+    assert again.returncode == 1 and "already up" in again.stderr
+    elsewhere = stack.rtamp("up", "--router", stack.router, run_dir=stack.run_dir.with_name("other"))
+    assert elsewhere.returncode == 1 and "already listens" in elsewhere.stderr
+    pids = [s["pid"] for s in status["services"].values()]
+    daemon = int((stack.run_dir / "stack" / "supervisord.pid").read_text())
+
+    done = stack.rtamp("down")
+
+    assert done.returncode == 0, done.stderr
+    assert [pid for pid in [daemon, *pids] if running(pid)] == []
+    assert processes_mentioning(str(stack.run_dir)) == []
+    assert not port_is_listening(stack.port)
+    assert stack.rtamp("status").returncode == 1
+
+
+def test_killed_service_is_restarted_and_alive_again_within_5_s(stack):
+    stack.up()
+    with stack.bus() as bus:
+        old = health_pid(bus, "twin")
+        assert old is not None
+        killed_at = time.monotonic()
+        os.kill(old, signal.SIGKILL)
+
+        def restarted() -> bool:
+            pid = health_pid(bus, "twin")
+            return pid not in (None, old) and (ROBOT, "twin") in bus.alive(ROBOT)
+
+        wait_for(restarted, timeout=10, period=0.05)
+        took = time.monotonic() - killed_at
+    assert took < 5.0, f"twin took {took:.2f} s to come back"
+    assert stack.status()["services"]["twin"]["alive"] is True
+
+
+def test_swapped_twin_runs_in_its_place_and_is_heard_on_the_bus(stack):
+    stack.up("--swap", "twin=$python -m tests.fakes.twin")
+    assert stack.status()["services"]["twin"]["alive"] is True
+    heard = threading.Event()
+
+    def on_observed(msg: ObservedState) -> None:
+        if MARK in msg.facts:
+            heard.set()
+
+    with stack.bus() as bus:
+        bus.subscribe(OBSERVED, on_observed)
+        assert heard.wait(5), "no observed state from the swapped twin"
+
+
+def test_up_that_fails_names_the_service_shows_its_log_and_stops_the_stack(stack):
+    broken = "twin=$python -c 'import sys; print(\"twin is broken\"); sys.exit(3)'"
+    done = stack.rtamp("up", "--router", stack.router, "--swap", broken, "--timeout", "15")
+    assert done.returncode == 1
+    assert "twin did not come up" in done.stderr
+    assert "twin is broken" in done.stderr
+    assert processes_mentioning(str(stack.run_dir)) == []
+    assert not port_is_listening(stack.port)
