@@ -7,7 +7,7 @@ from __future__ import annotations
 
 import typer
 
-from cli import bench, introspect, recording, stack
+from cli import bench, demo, introspect, recording, stack
 
 __all__ = ["app", "main"]
 
@@ -18,7 +18,7 @@ app = typer.Typer(
     add_completion=False,
 )
 
-for module in (stack, introspect, recording, bench):
+for module in (stack, introspect, recording, bench, demo):
     module.register(app)
 
 

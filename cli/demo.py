@@ -1,0 +1,64 @@
+"""``rtamp demo``: the main job a newcomer runs first.
+
+For now it shows the foundation end to end: the whole stack comes up under the
+supervisor on a private router, the recorder logs a few seconds of traffic,
+``status`` shows every process alive, the stack goes down, and the MCAP it left
+is summarised. The end-to-end scenarios issue turns this into a paper scenario.
+"""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+from typing import Annotated
+
+import typer
+from rich.console import Console
+
+from cli import recording, stack
+from cli.graph import DEFAULT_GRAPH
+from common.procs import free_port
+
+__all__ = ["register"]
+
+out = Console()
+
+
+def newest_recording(run_dir: Path) -> Path | None:
+    files = sorted((run_dir / "recordings").glob("*.mcap"), key=lambda p: p.stat().st_mtime)
+    return files[-1] if files else None
+
+
+def demo(
+    run_dir: Annotated[Path, typer.Option("--run-dir", help="where the stack and its recording go")] = Path(
+        "runs/demo"
+    ),
+    seconds: Annotated[float, typer.Option(help="how long to record")] = 3.0,
+    router: Annotated[
+        str, typer.Option("--router", help="router endpoint (default: a free local port)")
+    ] = "",
+    robot: Annotated[str, typer.Option("--robot", help="robot name")] = "sim",
+) -> None:
+    """Bring the stack up, record a few seconds, show status and the MCAP, bring it down."""
+    router = router or f"tcp/127.0.0.1:{free_port()}"
+    out.rule("rtamp up")
+    stack.up(router=router, robot=robot, run_dir=run_dir, graph=DEFAULT_GRAPH, swap=[], timeout=30.0)
+    try:
+        out.print(f"recording for {seconds:g} s ...")
+        time.sleep(seconds)
+        out.rule("rtamp status")
+        stack.status(as_json=False, run_dir=run_dir)
+    finally:
+        out.rule("rtamp down")
+        stack.down(run_dir=run_dir)
+    path = newest_recording(run_dir)
+    if path is None:
+        out.print(f"[red]no recording was written in {run_dir / 'recordings'}[/red]")
+        raise typer.Exit(1)
+    out.rule("the recording")
+    recording.info(path)
+    out.print(f"\nMCAP: {path.resolve()}  (open it in Foxglove, or `rtamp replay {path}`)")
+
+
+def register(app: typer.Typer) -> None:
+    app.command()(demo)
