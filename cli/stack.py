@@ -27,7 +27,7 @@ from cli.supervise import StackDir, StackDown, StackState, render_config, start,
 from common.bus import Bus
 from common.errors import BusError, ConfigError, RtampError
 from common.messages import Health
-from common.topics import health_topic
+from common.topics import health_pattern
 
 __all__ = ["RunDir", "register"]
 
@@ -198,21 +198,13 @@ def down(run_dir: RunDir = DEFAULT_RUN_DIR) -> None:
     out.print(f"stack in {stack.run_dir} is down")
 
 
-def _health(bus: Bus, robot: str, service: str) -> Health | None:
-    for _, msg in bus.query(health_topic(service).key(robot), timeout=_HEALTH_TIMEOUT_S):
-        if isinstance(msg, Health):
-            return msg
-    return None
-
-
 def _bus_view(state: StackState) -> tuple[set[str], dict[str, Health]]:
     """Live services and their health as the bus sees them (nothing when the router is down)."""
     try:
         with Bus(bus_config(state.router), state.robot, _BUS_CLIENT) as bus:
             alive = _alive(bus, state.robot)
-            health = {
-                name: h for name in state.processes if (h := _health(bus, state.robot, name)) is not None
-            }
+            replies = bus.query(health_pattern(state.robot), timeout=_HEALTH_TIMEOUT_S)
+            health = {msg.service: msg for _key, msg in replies if isinstance(msg, Health)}
     except BusError:
         return set(), {}
     return alive, health

@@ -44,6 +44,7 @@ __all__ = [
     "alive_key",
     "alive_pattern",
     "check_segment",
+    "health_pattern",
     "health_topic",
     "key",
     "robot_pattern",
@@ -128,6 +129,11 @@ class Topic(NamedTuple):
 def health_topic(service: str) -> Topic:
     """Each process publishes its health here and answers queries on the same key."""
     return Topic(check_segment(service, "service"), "health", Health)
+
+
+def health_pattern(robot: str) -> str:
+    """Every health key of one robot, for a single query that reaches all its services."""
+    return f"{ROOT}/{check_segment(robot, 'robot')}/*/health"
 
 
 def tick_ack_topic(service: str) -> Topic:

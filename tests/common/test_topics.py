@@ -48,3 +48,11 @@ def test_health_topics_resolve_for_any_service():
     assert health_topic("twin").type is Health
     assert topic_by_key("rt/sim/twin/nothing") is None
     assert topic_by_key("other/sim/twin/observed") is None
+
+
+def test_one_health_pattern_reaches_every_service_of_a_robot():
+    from common.topics import health_pattern
+
+    assert health_pattern("sim") == "rt/sim/*/health"
+    with pytest.raises(KeyError_):
+        health_pattern("*")
