@@ -11,6 +11,7 @@ from common.topics import (
     TOPICS,
     alive_key,
     alive_pattern,
+    health_pattern,
     health_topic,
     key,
     robot_pattern,
@@ -51,8 +52,6 @@ def test_health_topics_resolve_for_any_service():
 
 
 def test_one_health_pattern_reaches_every_service_of_a_robot():
-    from common.topics import health_pattern
-
     assert health_pattern("sim") == "rt/sim/*/health"
     with pytest.raises(KeyError_):
         health_pattern("*")
