@@ -1,9 +1,176 @@
-"""rtamp commands: recording."""
+"""``rtamp record``, ``rtamp replay``, ``rtamp recording info|list``, ``rtamp log recover``: MCAP logs."""
 
 from __future__ import annotations
 
+import os
+import signal
+import sys
+import threading
+from collections import Counter
+from pathlib import Path
+from typing import Annotated
+
 import typer
+from rich.console import Console
+from rich.table import Table
+
+from cli.options import DEFAULT_ROUTER, Robot, Router, bus_config
+from common.bus import Bus
+from common.recording import Recording, RecordingError, replay, topic_filter
+from common.recording.recover import recover, recovered_path
+from common.recording.replay import DEFAULT_EXCLUDE
+from common.runtime import main_for
+from services.recorder.service import RecorderService, default_directory
+
+__all__ = ["register"]
+
+recording_app = typer.Typer(help="Inspect recordings.", no_args_is_help=True)
+log_app = typer.Typer(help="Repair recordings.", no_args_is_help=True)
+
+File = Annotated[Path, typer.Argument(help="an MCAP file written by the recorder")]
+
+
+def record(
+    out: Annotated[str, typer.Option("--out", help="file name or path (default <robot>-<time>.mcap)")] = "",
+    directory: Annotated[
+        str, typer.Option(help="where recordings go [default: $RTAMP_RUN_DIR/recordings]")
+    ] = "",
+    live: Annotated[
+        bool, typer.Option("--live", help="also serve the channels to Foxglove over WebSocket")
+    ] = False,
+    live_port: Annotated[int, typer.Option(help="port of the live server (on 127.0.0.1)")] = 8765,
+    router: Router = DEFAULT_ROUTER,
+    robot: Robot = "sim",
+) -> None:
+    """Record everything the robot publishes until Ctrl-C (the stack's recorder does this too)."""
+    args = ["--router", router, "--robot", robot, "--set", f"directory={directory or default_directory()}"]
+    if out:
+        args += ["--set", f"file={out}"]
+    if live:
+        args += ["--set", "live=true", "--set", f"live_port={live_port}"]
+    raise typer.Exit(main_for(RecorderService, args))
+
+
+def _open(path: Path) -> Recording:
+    try:
+        return Recording(path)
+    except RecordingError as err:
+        raise typer.BadParameter(str(err), param_hint="FILE") from None
+
+
+def replay_cmd(
+    path: File,
+    topics: Annotated[
+        list[str] | None,
+        typer.Option("--topics", help="topic id globs to replay, e.g. 'twin/*,executor/*' (repeat)"),
+    ] = None,
+    rate: Annotated[float, typer.Option(min=0, help="time factor; 0 replays as fast as possible")] = 1.0,
+    exclude: Annotated[
+        list[str] | None,
+        typer.Option(
+            "--exclude", help=f"topic id glob to leave out (repeat) [default: {', '.join(DEFAULT_EXCLUDE)}]"
+        ),
+    ] = None,
+    router: Router = DEFAULT_ROUTER,
+    robot: Annotated[str, typer.Option("--robot", help="publish as this robot (default: as recorded)")] = "",
+) -> None:
+    """Re-publish a recording onto the bus with its original timing (or faster)."""
+    rec = _open(path)
+    stop = threading.Event()
+    signal.signal(signal.SIGINT, lambda *_: stop.set())
+    signal.signal(signal.SIGTERM, lambda *_: stop.set())
+    with Bus(bus_config(router), robot or "replay", "replay") as bus:
+        sent = replay(
+            bus,
+            rec,
+            rate=rate,
+            select=topic_filter(
+                [glob for t in topics or () for glob in t.split(",") if glob],
+                DEFAULT_EXCLUDE if exclude is None else exclude,
+            ),
+            robot=robot or None,
+            stop=stop,
+        )
+    _print_counts("replayed", sent, rec)
+
+
+def _print_counts(title: str, counts: Counter[str], rec: Recording) -> None:
+    table = Table("key", "messages", title=f"{title} {sum(counts.values())} messages from {rec.path}")
+    for key, n in sorted(counts.items()):
+        table.add_row(key, str(n))
+    Console().print(table)
+    if rec.truncated:
+        print(
+            f"{rec.path} ends early (the recorder was killed); read up to the last flush. "
+            f"`rtamp log recover {rec.path}` writes a complete copy.",
+            file=sys.stderr,
+        )
+
+
+@recording_app.command("info")
+def info(path: File) -> None:
+    """Channels, message counts, duration and who recorded it."""
+    rec = _open(path)
+    counts: Counter[str] = Counter()
+    types: dict[str, str] = {}
+    first = last = 0
+    for msg in rec.messages():
+        counts[msg.key] += 1
+        types[msg.key] = msg.type_name
+        first, last = first or msg.log_time_ns, msg.log_time_ns
+    table = Table("key", "type", "messages", title=f"{rec.path}: {(last - first) / 1e9:.1f} s")
+    for key, n in sorted(counts.items()):
+        table.add_row(key, types[key], str(n))
+    Console().print(table)
+    for name, value in sorted(rec.metadata.items()):
+        print(f"{name}: {value}")
+    if rec.truncated:
+        print("truncated: the recorder was killed; everything up to its last flush is here")
+        print(f"`rtamp log recover {rec.path}` writes a complete copy Foxglove can seek in")
+
+
+@recording_app.command("list")
+def list_recordings(
+    directory: Annotated[
+        Path | None, typer.Argument(help="where recordings are [default: $RTAMP_RUN_DIR/recordings]")
+    ] = None,
+) -> None:
+    """The recordings in a directory, newest first."""
+    directory = directory or Path(default_directory())
+    files = sorted(directory.glob("*.mcap"), key=os.path.getmtime, reverse=True)
+    table = Table("file", "MiB", title=str(directory))
+    for f in files:
+        table.add_row(f.name, f"{f.stat().st_size / 2**20:.2f}")
+    Console().print(table if files else f"no recordings in {directory}")
+
+
+@log_app.command("recover")
+def recover_cmd(
+    path: File,
+    out: Annotated[
+        Path | None, typer.Option("--out", "-o", help="where to write [default: FILE.recovered.mcap]")
+    ] = None,
+    force: Annotated[bool, typer.Option("--force", help="overwrite the output if it exists")] = False,
+) -> None:
+    """Write a complete copy of a recording a killed recorder left without its summary."""
+    target = out or recovered_path(path)
+    if target.exists() and not force:
+        raise typer.BadParameter(f"{target} exists; --force overwrites it", param_hint="--out")
+    try:
+        got = recover(path, target, overwrite=force)
+    except RecordingError as err:
+        raise typer.BadParameter(str(err), param_hint="FILE") from None
+    cut = "it ended early (cut after the last complete record)" if got.truncated else "it was complete"
+    print(f"recovered {target} from {path}; {cut}")
+    print(
+        f"{got.messages} messages, {got.channels} channels, {got.schemas} schemas, "
+        f"{got.metadata} metadata, {got.attachments} attachments"
+    )
 
 
 def register(app: typer.Typer) -> None:
     """Add this module's commands to ``app``."""
+    app.command()(record)
+    app.command("replay")(replay_cmd)
+    app.add_typer(recording_app, name="recording")
+    app.add_typer(log_app, name="log")

@@ -1,0 +1,144 @@
+"""An MCAP recording being written: a JSON channel per key expression, plus Foxglove's views.
+
+Written with the Foxglove SDK's MCAP writer (zstd chunks) on a context that
+only the recording's own sinks share (the file, and the live WebSocket server
+when there is one), so nothing else in the process logs into the file.
+:meth:`McapLog.flush` closes the current chunk and flushes the file: whatever
+was flushed survives the writer being killed, which is how the recorder bounds
+what a crash loses. :meth:`McapLog.rotate` finishes the file and goes on in
+the next part (named by :mod:`common.recording.parts`).
+"""
+
+from __future__ import annotations
+
+import threading
+from pathlib import Path
+
+import foxglove
+import msgspec
+from foxglove.mcap import MCAPCompression, MCAPWriteOptions, MCAPWriter
+
+from common import codec
+from common.recording.channels import KEY, MESSAGE_ENCODING, RECORDING_METADATA, SCHEMA_ENCODING, TYPE
+from common.recording.errors import RecordingError
+from common.recording.parts import part_path
+from common.recording.schema import json_schema_bytes
+from common.recording.views import RobotViews
+from common.topics import ROOT
+
+__all__ = ["DEFAULT_VIEW_RATE_HZ", "PART", "McapLog"]
+
+DEFAULT_VIEW_RATE_HZ = 30.0
+"""Frames a second the 3D panel gets; enough to watch, and a fraction of what the twin publishes."""
+PART = "part"
+"""Metadata field that numbers the files of a rotated recording, from 0."""
+
+_Route = tuple[foxglove.Channel, RobotViews]
+
+
+class McapLog:
+    """Write wire messages into ``path`` (and its later parts) as MCAP that Foxglove opens; thread-safe.
+
+    ``chunk_size`` (bytes, uncompressed) bounds a chunk between flushes;
+    ``metadata`` lands in a ``rtamp.recording`` metadata record at the start of
+    every part, with the part's number added; ``view_rate_hz`` caps the derived
+    frames (0: one per observed state); ``context`` is the Foxglove context to
+    log on, to share the channels with another sink such as a live server.
+    """
+
+    def __init__(
+        self,
+        path: str | Path,
+        *,
+        chunk_size: int = 1 << 20,
+        metadata: dict[str, str] | None = None,
+        view_rate_hz: float = DEFAULT_VIEW_RATE_HZ,
+        context: foxglove.Context | None = None,
+    ):
+        self.first = self.path = Path(path)
+        self.part = 0
+        self.context = context or foxglove.Context()
+        self._options = MCAPWriteOptions(
+            compression=MCAPCompression.Zstd, chunk_size=chunk_size, compression_threads=0
+        )
+        self._metadata = dict(metadata or {})
+        self._view_rate_hz = view_rate_hz
+        self._lock = threading.Lock()
+        self._routes: dict[tuple[str, type], _Route] = {}
+        self._views: dict[str, RobotViews] = {}
+        self._writer = self._open(self.path, 0)
+
+    def __enter__(self) -> McapLog:
+        return self
+
+    def __exit__(self, *exc: object) -> None:
+        self.close()
+
+    def write(self, key: str, msg: msgspec.Struct, log_time_ns: int) -> None:
+        """Log ``msg`` as received on ``key`` at ``log_time_ns`` (wall clock, ns since the epoch)."""
+        with self._lock:
+            route = self._routes.get((key, type(msg))) or self._route(key, type(msg))
+            route[0].log(codec.encode_json(msg), log_time=log_time_ns)
+            route[1].show(msg, log_time_ns)
+
+    def flush(self) -> None:
+        """End the current chunk and flush it to disk (what a kill can no longer lose)."""
+        with self._lock:
+            self._writer.flush()
+
+    def rotate(self) -> Path:
+        """Finish the current file (summary and all) and go on in the next part; returns its path.
+
+        The next file is opened before the current one is closed, under the lock
+        every write takes, so no message falls between them. The SDK writes each
+        channel's schema and channel record into a file with its first message
+        there, so every part stands alone; the views start over in it too.
+        """
+        with self._lock:
+            path = part_path(self.first, self.part + 1)
+            writer = self._open(path, self.part + 1)
+            self._writer.close()
+            self._writer, self.path, self.part = writer, path, self.part + 1
+            for views in self._views.values():
+                views.restart()
+        return path
+
+    def size_bytes(self) -> int:
+        """Bytes of the current part on disk: everything up to the last flush, compressed."""
+        return self.path.stat().st_size
+
+    def close(self) -> None:
+        """Write the summary and close the file; safe to call twice."""
+        with self._lock:
+            self._writer.close()
+
+    def _open(self, path: Path, part: int) -> MCAPWriter:
+        try:
+            writer = foxglove.open_mcap(path, context=self.context, writer_options=self._options)
+        except Exception as err:  # the SDK raises its own error types for I/O problems
+            raise RecordingError(f"cannot create recording {path}: {err}") from err
+        if self._metadata:
+            writer.write_metadata(RECORDING_METADATA, {**self._metadata, PART: str(part)})
+        return writer
+
+    def _route(self, key: str, type_: type[msgspec.Struct]) -> _Route:
+        """The channel and views of a key and type not seen before (a key may change type)."""
+        parts = key.split("/")
+        if len(parts) < 3 or parts[0] != ROOT:
+            raise RecordingError(f"cannot record {key!r}: keys are {ROOT}/<robot>/<service>/<topic>")
+        robot = parts[1]
+        if robot not in self._views:
+            self._views[robot] = RobotViews(self.context, robot, self._view_rate_hz)
+        route = self._routes[(key, type_)] = (self._channel(key, type_), self._views[robot])
+        return route
+
+    def _channel(self, key: str, type_: type[msgspec.Struct]) -> foxglove.Channel:
+        name = type_.__name__
+        schema = foxglove.Schema(name=name, encoding=SCHEMA_ENCODING, data=json_schema_bytes(type_))
+        return foxglove.Channel(
+            key,
+            schema=schema,
+            message_encoding=MESSAGE_ENCODING,
+            context=self.context,
+            metadata={KEY: key, TYPE: name},
+        )
