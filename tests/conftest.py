@@ -7,7 +7,7 @@ from collections.abc import Iterator
 import pytest
 
 from common.bus import Bus, BusConfig
-from tests.procs import Proc, free_port, port_is_listening, wait_for
+from common.procs import Proc, free_port, port_is_listening, wait_for
 
 
 @pytest.fixture

@@ -13,9 +13,9 @@ import pytest
 from mcap.reader import make_reader
 
 from common.messages import Header, ObservedState
+from common.procs import Proc, free_port, port_is_listening, wait_for
 from common.recording import McapLog, Recording
 from common.topics import OBSERVED
-from tests.procs import Proc, free_port, port_is_listening, wait_for
 
 RTAMP = str(Path(sys.executable).parent / "rtamp")
 T0 = 1_700_000_000_000_000_000

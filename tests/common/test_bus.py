@@ -14,8 +14,8 @@ from common import codec
 from common.bus import Bus, BusConfig, encoding_for
 from common.errors import BusError
 from common.messages import Header, Health, JointState, ObservedState, TickAck
+from common.procs import Proc, wait_for
 from common.topics import OBSERVED, health_topic, tick_ack_topic
-from tests.procs import Proc, wait_for
 
 
 class Inbox:

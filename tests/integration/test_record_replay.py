@@ -35,10 +35,10 @@ from common.messages import (
     Trigger,
     Vec3,
 )
+from common.procs import Proc, wait_for
 from common.recording import Recording
 from common.recording.channels import KEY
 from common.topics import INJECTION, MONITOR_STATUS, OBSERVED, REACTION, STEP_EVENT, VERDICT, Topic
-from tests.procs import Proc, wait_for
 
 RTAMP = str(Path(sys.executable).parent / "rtamp")
 

@@ -22,9 +22,9 @@ import pytest
 
 from common.bus import Bus, BusConfig
 from common.messages import Health, ObservedState
+from common.procs import ROOT, free_port, port_is_listening, wait_for
 from common.topics import OBSERVED, SERVICES, health_topic
 from tests.fakes.twin import MARK
-from tests.procs import ROOT, free_port, port_is_listening, wait_for
 
 RTAMP = str(Path(sys.executable).parent / "rtamp")
 ROBOT = "sim"

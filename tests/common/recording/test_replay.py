@@ -8,9 +8,9 @@ import time
 import pytest
 
 from common.messages import Header, Health, ObservedState, StepEvent
+from common.procs import wait_for
 from common.recording import McapLog, Recording, replay, topic_filter
 from common.topics import OBSERVED, STEP_EVENT, health_topic
-from tests.procs import wait_for
 
 T0 = 1_700_000_000_000_000_000
 SPACING_NS = 50_000_000

@@ -19,10 +19,10 @@ from common.messages import (
     StepEvent,
     Vec3,
 )
+from common.procs import ROOT
 from common.recording import McapLog, Recording, RecordingError
 from common.recording.channels import DERIVED, KEY, TYPE
 from common.recording.parts import part_path, parts
-from tests.procs import ROOT
 
 T0 = 1_700_000_000_000_000_000
 

@@ -17,8 +17,8 @@ from pathlib import Path
 import msgspec
 
 from common.messages import ObservedState
+from common.procs import free_port, wait_for
 from common.topics import OBSERVED
-from tests.procs import free_port, wait_for
 from tests.services.recorder.test_service import observed, running_recorder, start_recorder
 
 SUBPROTOCOL = "foxglove.sdk.v1"

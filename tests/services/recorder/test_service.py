@@ -14,10 +14,10 @@ from mcap.reader import make_reader
 from benchmarks.payloads import observed_state
 from common.bus import Bus
 from common.messages import Header, ObservedState, StepEvent
+from common.procs import Proc, wait_for
 from common.recording import Recording
 from common.recording.parts import parts
 from common.topics import OBSERVED, STEP_EVENT, health_topic
-from tests.procs import Proc, wait_for
 
 FLUSH_PERIOD_S = 1.0
 
