@@ -7,6 +7,7 @@ or a port.
 
 from __future__ import annotations
 
+import contextlib
 import os
 import signal
 import socket
@@ -91,6 +92,12 @@ class Proc:
             code = self.popen.wait()
         self._out.close()
         return code
+
+    def exit_code(self, timeout: float = 15.0) -> int:
+        """Wait for the process to end by itself (a refusal to start, say); stop it if it does not."""
+        with contextlib.suppress(subprocess.TimeoutExpired):
+            self.popen.wait(timeout)
+        return self.stop()
 
     def __enter__(self) -> Proc:
         return self

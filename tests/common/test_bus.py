@@ -149,9 +149,8 @@ def test_a_bad_config_field_is_named_and_the_service_refuses_to_start(router, tm
     proc = Proc.module(
         "services.twin", "--router", router, "--set", "bus.lease_ms=oops", log=tmp_path / "t.log"
     )
-    assert proc.popen.wait(10) == 2
+    assert proc.exit_code(10) == 2
     assert "$.bus.lease_ms" in proc.output()
-    proc.stop()
 
 
 def test_close_is_idempotent(router):

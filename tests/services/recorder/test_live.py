@@ -17,7 +17,7 @@ from pathlib import Path
 import msgspec
 
 from common.messages import ObservedState
-from common.procs import free_port, wait_for
+from common.procs import free_port
 from common.topics import OBSERVED
 from tests.services.recorder.test_service import observed, running_recorder, start_recorder
 
@@ -115,10 +115,7 @@ def test_refuses_to_start_when_the_live_port_is_taken(router, tmp_path: Path):
         taken.listen()
         port = taken.getsockname()[1]
         proc = start_recorder(router, tmp_path, "--set", "live=true", "--set", f"live_port={port}")
-        try:
-            wait_for(lambda: not proc.alive(), timeout=15)
-        finally:
-            code = proc.stop()
+        code = proc.exit_code(15)
     assert code == 1
     assert f"cannot serve live on 127.0.0.1:{port}" in proc.log.read_text()
     assert not (tmp_path / "rec.mcap").exists()

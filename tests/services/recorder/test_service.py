@@ -115,10 +115,7 @@ def test_undecodable_payloads_are_counted_in_health_and_not_recorded(bus, record
 def test_refuses_to_start_over_an_existing_recording(router, tmp_path):
     (tmp_path / "rec.mcap").write_bytes(b"an older run")
     proc = start_recorder(router, tmp_path)
-    try:
-        wait_for(lambda: not proc.alive(), timeout=15)
-    finally:
-        code = proc.stop()
+    code = proc.exit_code(15)
     assert code == 1
     assert f"cannot create recording {tmp_path / 'rec.mcap'}" in proc.log.read_text()
     assert (tmp_path / "rec.mcap").read_bytes() == b"an older run"
@@ -126,10 +123,7 @@ def test_refuses_to_start_over_an_existing_recording(router, tmp_path):
 
 def test_invalid_config_names_the_field(router, tmp_path):
     proc = start_recorder(router, tmp_path, "--set", "flush_period_s=0")
-    try:
-        wait_for(lambda: not proc.alive(), timeout=15)
-    finally:
-        code = proc.stop()
+    code = proc.exit_code(15)
     assert code == 2
     assert "flush_period_s" in proc.log.read_text()
 
@@ -138,10 +132,7 @@ def test_refuses_to_start_where_the_directory_cannot_be_made(router, tmp_path):
     blocker = tmp_path / "a-file"
     blocker.write_text("not a directory")
     proc = start_recorder(router, tmp_path, "--set", f"directory={blocker / 'recordings'}")
-    try:
-        wait_for(lambda: not proc.alive(), timeout=15)
-    finally:
-        code = proc.stop()
+    code = proc.exit_code(15)
     assert code == 1
     assert f"cannot create the recordings directory {blocker / 'recordings'}" in proc.log.read_text()
 
