@@ -167,8 +167,10 @@ def _codec() -> dict[str, float]:
     }
 
 
-def _ratio(value: float, baseline: float) -> float:
-    return round(value / baseline, 3) if baseline else float("nan")
+def _beside(name: str, unit: str, value: float, baseline: float) -> dict[str, float]:
+    """A figure beside its baseline: ``<name>_<unit>``, ``<name>_baseline_<unit>``, ``<name>_ratio``."""
+    ratio = round(value / baseline, 3) if baseline else float("nan")
+    return {f"{name}_{unit}": value, f"{name}_baseline_{unit}": baseline, f"{name}_ratio": ratio}
 
 
 def run(rounds: int = 2000, flood: int = 50000, recorded: int = 40000) -> dict[str, Any]:
@@ -178,45 +180,36 @@ def run(rounds: int = 2000, flood: int = 50000, recorded: int = 40000) -> dict[s
         work = Path(tmp)
         with _router(work) as router, Bus(BusConfig(router=router), "sim", "bench") as bus:
             latency = _latency(bus, router, work, rounds)
-            lat_raw, lat_typed = latency[False], latency[True]
-            thr_raw = _throughput(bus, router, work, False, flood)
-            thr_typed = _throughput(bus, router, work, True, flood)
+            raw = _throughput(bus, router, work, False, flood)
+            typed = _throughput(bus, router, work, True, flood)
             rec = _recorder(bus, router, work, recorded)
-        codec_figures = _codec()
+        cost = _codec()
     return {
         "machine": {"cpus": os.cpu_count(), "python": sys.version.split()[0]},
         "latency": {
-            "typed_p50_us": lat_typed["p50_us"],
-            "raw_p50_us": lat_raw["p50_us"],
-            "p50_ratio": _ratio(lat_typed["p50_us"], lat_raw["p50_us"]),
-            "typed_p99_us": lat_typed["p99_us"],
-            "raw_p99_us": lat_raw["p99_us"],
-            "p99_ratio": _ratio(lat_typed["p99_us"], lat_raw["p99_us"]),
+            "baseline": "raw zenoh bytes, same processes and router, alternating round by round",
+            **_beside("p50", "us", latency[True]["p50_us"], latency[False]["p50_us"]),
+            **_beside("p99", "us", latency[True]["p99_us"], latency[False]["p99_us"]),
             "target_ratio": 1.5,
         },
         "throughput": {
-            "typed_msgs_per_s": thr_typed["msgs_per_s"],
-            "raw_msgs_per_s": thr_raw["msgs_per_s"],
-            "msgs_per_s_ratio": _ratio(thr_typed["msgs_per_s"], thr_raw["msgs_per_s"]),
-            "typed_lost": thr_typed["lost"],
-            "raw_lost": thr_raw["lost"],
-            "message_bytes": codec_figures["bytes"],
+            "baseline": "raw zenoh bytes of the same size, one way, blocking on congestion",
+            **_beside("rate", "msgs_per_s", typed["msgs_per_s"], raw["msgs_per_s"]),
+            "lost": typed["lost"],
+            "baseline_lost": raw["lost"],
+            "message_bytes": cost["bytes"],
             "target_msgs_per_s": 50000,
         },
         "recorder": {
-            "msgs_per_s": rec["msgs_per_s"],
-            "raw_msgs_per_s": thr_raw["msgs_per_s"],
-            "msgs_per_s_ratio": _ratio(rec["msgs_per_s"], thr_raw["msgs_per_s"]),
+            "baseline": "raw zenoh one-way rate of the throughput test",
+            **_beside("rate", "msgs_per_s", rec["msgs_per_s"], raw["msgs_per_s"]),
             "recorded": rec["recorded"],
             "lost": rec["lost"],
             "target_msgs_per_s": 20000,
         },
         "codec": {
-            "encode_us": codec_figures["encode_us"],
-            "encode_baseline_us": codec_figures["encode_baseline_us"],
-            "encode_ratio": _ratio(codec_figures["encode_us"], codec_figures["encode_baseline_us"]),
-            "decode_us": codec_figures["decode_us"],
-            "decode_baseline_us": codec_figures["decode_baseline_us"],
-            "decode_ratio": _ratio(codec_figures["decode_us"], codec_figures["decode_baseline_us"]),
+            "baseline": "untyped msgspec msgpack of the same message",
+            **_beside("encode", "us", cost["encode_us"], cost["encode_baseline_us"]),
+            **_beside("decode", "us", cost["decode_us"], cost["decode_baseline_us"]),
         },
     }
