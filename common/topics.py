@@ -13,7 +13,9 @@ from typing import Any, NamedTuple
 
 from common.errors import KeyError_
 from common.messages import (
+    CommandResult,
     DetectorVerdict,
+    EpisodeRequest,
     ExpectedState,
     GripperCommand,
     Health,
@@ -25,6 +27,7 @@ from common.messages import (
     ObservedState,
     OperatorAnswer,
     OperatorRequest,
+    Outcome,
     Plan,
     PlanFailure,
     PlanRequest,
@@ -34,6 +37,7 @@ from common.messages import (
     ReactionRequest,
     StepEvent,
     TickAck,
+    WorldDescription,
 )
 
 __all__ = [
@@ -143,6 +147,9 @@ def tick_ack_topic(service: str) -> Topic:
 
 OBSERVED = Topic("twin", "observed", ObservedState)
 INJECTION_RESULT = Topic("twin", "injection_result", InjectionResult)
+WORLD = Topic("twin", "world", WorldDescription)
+COMMAND_RESULT = Topic("twin", "command_result", CommandResult)
+OUTCOME = Topic("twin", "outcome", Outcome)
 PLAN = Topic("planner", "plan", Plan)
 PLAN_FAILURE = Topic("planner", "plan_failure", PlanFailure)
 PLAN_UPDATE = Topic("planner", "update", PlanUpdate)
@@ -160,12 +167,16 @@ VERDICT = Topic("detector", "verdict", DetectorVerdict)
 INJECTION = Topic("operator", "injection", Injection)
 OPERATOR_ANSWER = Topic("operator", "answer", OperatorAnswer)
 PLAN_REQUEST = Topic("operator", "plan_request", PlanRequest)
+EPISODE = Topic("operator", "episode", EpisodeRequest)
 
 TOPICS: dict[str, Topic] = {
     t.id: t
     for t in (
         OBSERVED,
         INJECTION_RESULT,
+        WORLD,
+        COMMAND_RESULT,
+        OUTCOME,
         PLAN,
         PLAN_FAILURE,
         PLAN_UPDATE,
@@ -183,6 +194,7 @@ TOPICS: dict[str, Topic] = {
         INJECTION,
         OPERATOR_ANSWER,
         PLAN_REQUEST,
+        EPISODE,
     )
 }
 """Fixed topics by ``service/name``; per-service ``health`` and ``tick_ack`` come from functions."""

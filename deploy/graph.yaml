@@ -28,14 +28,17 @@ processes:
   twin:
     command: $python -m services.twin
     subscribes: [executor/joint_command, executor/gripper_command, operator/injection,
-                 executor/tick_ack, reactivity/tick_ack]
+                 operator/episode, executor/tick_ack, reactivity/tick_ack]
     publishes:
       - twin/observed: ObservedState
+      - twin/world: WorldDescription
       - twin/injection_result: InjectionResult
+      - twin/command_result: CommandResult
+      - twin/outcome: Outcome
 
   planner:
     command: $python -m services.planner
-    subscribes: [operator/plan_request, reactivity/reaction, twin/observed]
+    subscribes: [operator/plan_request, reactivity/reaction, twin/observed, twin/world]
     publishes:
       - planner/plan: Plan
       - planner/update: PlanUpdate
@@ -77,3 +80,4 @@ external:
       - operator/plan_request: PlanRequest
       - operator/injection: Injection
       - operator/answer: OperatorAnswer
+      - operator/episode: EpisodeRequest

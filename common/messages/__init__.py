@@ -47,15 +47,23 @@ from common.messages.reactivity import (
 )
 from common.messages.service import Health
 from common.messages.world import (
+    CommandResult,
+    EpisodeRequest,
     Injection,
+    InjectionKind,
     InjectionResult,
     JointState,
     MoveObject,
+    ObjectDescription,
     ObjectInHandOffset,
+    ObjectPart,
     ObservedState,
+    Outcome,
     PerceptionBias,
     SetEStop,
+    SetNoise,
     SetReleaseForce,
+    WorldDescription,
 )
 
 __all__ = [
@@ -63,7 +71,9 @@ __all__ = [
     "POLICIES",
     "SEVERITY",
     "Action",
+    "CommandResult",
     "DetectorVerdict",
+    "EpisodeRequest",
     "ExpectedState",
     "Fact",
     "Finite",
@@ -73,6 +83,7 @@ __all__ = [
     "Health",
     "InHand",
     "Injection",
+    "InjectionKind",
     "InjectionResult",
     "JointState",
     "JointTrajectory",
@@ -81,10 +92,13 @@ __all__ = [
     "MonitorInfo",
     "MonitorStatus",
     "MoveObject",
+    "ObjectDescription",
     "ObjectInHandOffset",
+    "ObjectPart",
     "ObservedState",
     "OperatorAnswer",
     "OperatorRequest",
+    "Outcome",
     "PerceptionBias",
     "Plan",
     "PlanFailure",
@@ -97,6 +111,7 @@ __all__ = [
     "Quat",
     "ReactionRequest",
     "SetEStop",
+    "SetNoise",
     "SetReleaseForce",
     "Step",
     "StepEvent",
@@ -104,6 +119,7 @@ __all__ = [
     "TrajectoryPoint",
     "Trigger",
     "Vec3",
+    "WorldDescription",
 ]
 
 

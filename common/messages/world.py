@@ -9,15 +9,23 @@ import msgspec
 from common.messages.base import Fact, Finite, Header, Pose, Vec3
 
 __all__ = [
+    "CommandResult",
+    "EpisodeRequest",
     "Injection",
+    "InjectionKind",
     "InjectionResult",
     "JointState",
     "MoveObject",
+    "ObjectDescription",
     "ObjectInHandOffset",
+    "ObjectPart",
     "ObservedState",
+    "Outcome",
     "PerceptionBias",
     "SetEStop",
+    "SetNoise",
     "SetReleaseForce",
+    "WorldDescription",
 ]
 
 
@@ -70,11 +78,15 @@ class PerceptionBias(msgspec.Struct, frozen=True, tag=True):
 
 
 class MoveObject(msgspec.Struct, frozen=True, tag=True):
-    """Teleport an object to a new world pose, or shift it by ``delta`` when ``pose`` is None."""
+    """Move an object to a world pose, or shift it by ``delta`` when ``pose`` is None.
+
+    ``slide_s`` of 0 teleports; above 0 the object slides there over that much sim time.
+    """
 
     object: str
     pose: Pose | None = None
     delta: Vec3 | None = None
+    slide_s: Annotated[float, msgspec.Meta(ge=0, le=60)] = 0.0
 
 
 class SetEStop(msgspec.Struct, frozen=True, tag=True):
@@ -90,7 +102,15 @@ class SetReleaseForce(msgspec.Struct, frozen=True, tag=True):
     force_n: Annotated[float, msgspec.Meta(gt=0, le=1e6)]
 
 
-InjectionKind = ObjectInHandOffset | PerceptionBias | MoveObject | SetEStop | SetReleaseForce
+class SetNoise(msgspec.Struct, frozen=True, tag=True):
+    """Set the observation noise (standard deviations); zeros turn it off."""
+
+    position_m: Annotated[float, msgspec.Meta(ge=0, le=1)] = 0.0
+    orientation_rad: Annotated[float, msgspec.Meta(ge=0, le=1)] = 0.0
+    joint_rad: Annotated[float, msgspec.Meta(ge=0, le=1)] = 0.0
+
+
+InjectionKind = ObjectInHandOffset | PerceptionBias | MoveObject | SetEStop | SetReleaseForce | SetNoise
 
 
 class Injection(msgspec.Struct, frozen=True):
@@ -108,3 +128,76 @@ class InjectionResult(msgspec.Struct, frozen=True):
     request_id: str
     status: Literal["applied", "refused"]
     reason: str = ""
+
+
+class ObjectPart(msgspec.Struct, frozen=True):
+    """A primitive geom of a compound object, posed in the object's frame."""
+
+    shape: Literal["box", "cylinder", "sphere", "capsule"]
+    size: list[Finite]
+    pose: Pose
+
+
+class ObjectDescription(msgspec.Struct, frozen=True):
+    """One body of the world as the planner needs it for its collision scene.
+
+    ``size`` follows MuJoCo's geom size convention for ``shape`` (box: half
+    extents; cylinder: radius, half height; sphere: radius). ``parts`` lists the
+    extra geoms of a compound object (a receptacle's walls), in the object frame.
+    """
+
+    name: str
+    shape: Literal["box", "cylinder", "sphere", "capsule", "mesh", "compound"]
+    size: list[Finite]
+    pose: Pose
+    movable: bool = True
+    surface: bool = False
+    parts: list[ObjectPart] = []
+
+
+class WorldDescription(msgspec.Struct, frozen=True):
+    """Shapes, sizes and poses of everything in the scene; published on change and once a second."""
+
+    header: Header
+    scene: str
+    seed: int
+    robot: str
+    objects: list[ObjectDescription] = []
+
+
+class CommandResult(msgspec.Struct, frozen=True):
+    """The twin's answer to a command it refused (or, on request, accepted): the robot holds."""
+
+    header: Header
+    command_id: str
+    status: Literal["accepted", "refused"]
+    reason: str = ""
+
+
+class EpisodeRequest(msgspec.Struct, frozen=True):
+    """Reset the episode (optionally to another scene or seed) or ask for the outcome so far."""
+
+    header: Header
+    request_id: str
+    action: Literal["reset", "outcome"]
+    scene: str = ""
+    seed: int | None = None
+
+
+class Outcome(msgspec.Struct, frozen=True):
+    """What physically happened in an episode, measured in the twin.
+
+    ``measures`` holds the scene's figures by name (``granules_in_target``,
+    ``granules_spilled``, ``bottle_upright``, ``bottle_coaster_distance_m``,
+    ``plug_disconnected``, ...); ``success`` applies the scene's criterion.
+    """
+
+    header: Header
+    scene: str
+    seed: int
+    episode: int
+    success: bool
+    measures: dict[str, Finite] = {}
+    elapsed_ns: int = 0
+    request_id: str = ""
+    final: bool = False
