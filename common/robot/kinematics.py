@@ -1,0 +1,232 @@
+"""Forward and inverse kinematics of the robot on Pinocchio, from the same MJCF the twin simulates.
+
+The Pinocchio model is built from a normalised copy of the description's spec
+(:mod:`common.robot.normalise`), so joint names and q order equal MuJoCo's and
+forward kinematics agree with MuJoCo to rounding (tested to 1e-9 m). Poses in and
+out are in the world frame: the robot root sits at ``base``, as given to
+:meth:`RobotDescription.attach_to`.
+
+A :class:`Kinematics` holds one ``pinocchio.Data`` scratch buffer, so one
+instance is not safe to share between threads; build one per thread.
+"""
+
+from __future__ import annotations
+
+import tempfile
+from collections.abc import Mapping, Sequence
+from pathlib import Path
+from typing import NamedTuple
+
+import numpy as np
+import pinocchio as pin
+
+from common.errors import ConfigError
+from common.messages import Pose
+from common.robot.description import RobotDescription
+from common.robot.normalise import normalised_mjcf
+from common.robot.transforms import IDENTITY, matrix_to_pose, pose_to_matrix
+
+__all__ = ["IkResult", "Kinematics"]
+
+_MAX_ITERATIONS = 150
+_DAMPING = 1e-4
+_ROTATION_WEIGHT_M = 0.2  # metres per radian: how much one radian of error counts against one metre
+_MAX_STEP_RAD = 0.4
+
+
+class IkResult(NamedTuple):
+    """Outcome of :meth:`Kinematics.solve_ik`: the arm's 7 joint values (rad), and how close they get.
+
+    When ``success`` is False, ``q`` is the closest configuration found and the
+    errors say by how much it misses (metres, radians).
+    """
+
+    q: tuple[float, ...]
+    success: bool
+    position_error_m: float
+    orientation_error_rad: float
+    iterations: int
+
+
+class _Arm(NamedTuple):
+    """Where one arm lives in the Pinocchio model."""
+
+    frame: int
+    q_index: np.ndarray
+    v_index: np.ndarray
+    lower: np.ndarray
+    upper: np.ndarray
+    home: np.ndarray
+
+
+class Kinematics:
+    """FK and IK of every arm of ``desc``, with the robot root at world pose ``base``."""
+
+    def __init__(self, desc: RobotDescription, base: Pose = IDENTITY) -> None:
+        self.description = desc
+        self.base = base
+        self._base = pin.SE3(pose_to_matrix(base))
+        self.model, self.geometry = _build_models(desc)
+        self.data = self.model.createData()
+        self.joint_names: tuple[str, ...] = tuple(self.model.names[1:])
+        self._home = self.q_vector({})
+        self._arms = {side: self._locate(arm.joints, arm.ee_site) for side, arm in desc.arms.items()}
+
+    def q_vector(self, q_full: Mapping[str, float]) -> np.ndarray:
+        """Pinocchio q (``nq``,) from joint values by name; joints not named take ``home_q``."""
+        values = self.description.joint_values(q_full)
+        q = pin.neutral(self.model)
+        for name, value in values.items():
+            q[self.model.idx_qs[self.model.getJointId(name)]] = value
+        return q
+
+    def joint_limits(self, arm: str) -> tuple[tuple[float, float], ...]:
+        """``(lower, upper)`` in rad for each of the arm's joints, in q order."""
+        info = self._arm(arm)
+        return tuple((float(lo), float(hi)) for lo, hi in zip(info.lower, info.upper, strict=True))
+
+    def fk(self, arm: str, q: Sequence[float]) -> Pose:
+        """World pose of the arm's ``ee_site`` for its joint values ``q`` (rad, q order)."""
+        info = self._arm(arm)
+        full = self._home.copy()
+        full[info.q_index] = self._arm_q(arm, q)
+        pin.framesForwardKinematics(self.model, self.data, full)
+        return self._to_world(self.data.oMf[info.frame])
+
+    def body_pose(self, body: str, q_full: Mapping[str, float]) -> Pose:
+        """World pose of ``body``'s frame for the joint values ``q_full`` (missing joints: ``home_q``)."""
+        if not self.model.existFrame(body, pin.FrameType.BODY):
+            raise ConfigError(f"robot {self.description.name!r} has no body {body!r}")
+        frame = self.model.getFrameId(body, pin.FrameType.BODY)
+        pin.framesForwardKinematics(self.model, self.data, self.q_vector(q_full))
+        return self._to_world(self.data.oMf[frame])
+
+    def solve_ik(
+        self,
+        arm: str,
+        target: Pose,
+        seed: Sequence[float] | None = None,
+        *,
+        position_tol: float = 5e-4,
+        orientation_tol: float = 5e-3,
+        restarts: int = 8,
+        rng_seed: int = 0,
+        orientation: bool = True,
+    ) -> IkResult:
+        """Joint values placing the arm's ``ee_site`` at world pose ``target``, within joint limits.
+
+        Damped least squares from ``seed`` (default: ``home_q``), then from up to
+        ``restarts`` random configurations within limits; the first attempt within
+        tolerance wins, else the closest is returned with ``success=False``. With
+        ``orientation=False`` only the position is matched.
+        """
+        info = self._arm(arm)
+        goal = self._base.actInv(pin.SE3(pose_to_matrix(target)))
+        rng = np.random.default_rng(rng_seed)
+        start = info.home if seed is None else self._arm_q(arm, seed)
+        tolerances = (position_tol, orientation_tol if orientation else np.inf)
+        best, used = None, 0
+        for attempt in range(restarts + 1):
+            if attempt:
+                start = rng.uniform(info.lower, info.upper)
+            result = self._descend(info, goal, start, tolerances, orientation)
+            used += result.iterations
+            if best is None or _cost(result, orientation) < _cost(best, orientation):
+                best = result
+            if result.success:
+                break
+        return best._replace(iterations=used)
+
+    def _descend(
+        self,
+        info: _Arm,
+        goal: pin.SE3,
+        start: np.ndarray,
+        tolerances: tuple[float, float],
+        orientation: bool,
+    ) -> IkResult:
+        """One damped-least-squares descent from ``start``, clamped to joint limits."""
+        full = self._home.copy()
+        q = np.clip(start, info.lower, info.upper)
+        rows = slice(0, 6 if orientation else 3)
+        for iteration in range(_MAX_ITERATIONS + 1):
+            full[info.q_index] = q
+            error = self._frame_error(info.frame, full, goal)
+            position_error, rotation_error = np.linalg.norm(error[:3]), np.linalg.norm(error[3:])
+            if position_error <= tolerances[0] and rotation_error <= tolerances[1]:
+                break
+            if iteration == _MAX_ITERATIONS:
+                break
+            jacobian = pin.getFrameJacobian(
+                self.model, self.data, info.frame, pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
+            )[rows][:, info.v_index]
+            jacobian[3:] *= _ROTATION_WEIGHT_M
+            weighted = error[rows].copy()
+            weighted[3:] *= _ROTATION_WEIGHT_M
+            step = jacobian.T @ np.linalg.solve(
+                jacobian @ jacobian.T + _DAMPING * np.eye(len(weighted)), weighted
+            )
+            step *= min(1.0, _MAX_STEP_RAD / max(np.abs(step).max(), 1e-12))
+            q = np.clip(q + step, info.lower, info.upper)
+        success = position_error <= tolerances[0] and rotation_error <= tolerances[1]
+        return IkResult(
+            tuple(float(v) for v in q), bool(success), float(position_error), float(rotation_error), iteration
+        )
+
+    def _frame_error(self, frame: int, full: np.ndarray, goal: pin.SE3) -> np.ndarray:
+        """``[goal - position, log(goal_R * R^T)]`` (6,), robot frame; leaves Jacobians ready in ``data``."""
+        pin.computeJointJacobians(self.model, self.data, full)
+        pin.updateFramePlacement(self.model, self.data, frame)
+        placement = self.data.oMf[frame]
+        return np.concatenate(
+            [goal.translation - placement.translation, pin.log3(goal.rotation @ placement.rotation.T)]
+        )
+
+    def _locate(self, joints: Sequence[str], site: str) -> _Arm:
+        """Indices, limits and home values of an arm's joints, and its site's frame id."""
+        ids = [self.model.getJointId(name) for name in joints]
+        missing = [name for name, i in zip(joints, ids, strict=True) if i >= self.model.njoints]
+        if missing or not self.model.existFrame(site):
+            raise ConfigError(f"Pinocchio model lacks joints {missing} or site {site!r}")
+        q_index = np.array([self.model.idx_qs[i] for i in ids])
+        return _Arm(
+            frame=self.model.getFrameId(site),
+            q_index=q_index,
+            v_index=np.array([self.model.idx_vs[i] for i in ids]),
+            lower=self.model.lowerPositionLimit[q_index].copy(),
+            upper=self.model.upperPositionLimit[q_index].copy(),
+            home=self._home[q_index].copy(),
+        )
+
+    def _arm(self, arm: str) -> _Arm:
+        self.description.arm(arm)
+        return self._arms[arm]
+
+    def _arm_q(self, arm: str, q: Sequence[float]) -> np.ndarray:
+        """``q`` as an array, checked to hold one finite value per joint of ``arm``."""
+        values = np.asarray(q, dtype=float)
+        count = len(self._arms[arm].q_index)
+        if values.shape != (count,) or not np.all(np.isfinite(values)):
+            raise ConfigError(f"arm {arm!r} needs {count} finite joint values, got {np.asarray(q).tolist()}")
+        return values
+
+    def _to_world(self, placement: pin.SE3) -> Pose:
+        return matrix_to_pose((self._base * placement).homogeneous)
+
+
+def _cost(result: IkResult, orientation: bool) -> float:
+    """How far a result misses, in metres (rotation counted only when it was asked for)."""
+    return result.position_error_m + (
+        _ROTATION_WEIGHT_M * result.orientation_error_rad if orientation else 0.0
+    )
+
+
+def _build_models(desc: RobotDescription) -> tuple[pin.Model, pin.GeometryModel]:
+    """Pinocchio kinematic and collision models from a normalised copy of ``desc.spec()``."""
+    text = normalised_mjcf(desc.spec(), desc.mjcf_path.parent)
+    with tempfile.TemporaryDirectory(prefix="rtamp-robot-") as folder:
+        path = Path(folder) / f"{desc.name}.xml"
+        path.write_text(text)
+        model = pin.buildModelFromMJCF(str(path))
+        geometry = pin.buildGeomFromMJCF(model, str(path), pin.GeometryType.COLLISION)
+    return model, geometry
