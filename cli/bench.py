@@ -27,11 +27,26 @@ def bus(
     """Typed bus vs raw zenoh: latency, throughput, recorder rate, codec cost."""
     from benchmarks.bus import run
 
-    figures = run(rounds=rounds, flood=flood, recorded=recorded)
+    _show(run(rounds=rounds, flood=flood, recorded=recorded), as_json, "rtamp bench bus")
+
+
+@bench_app.command("twin")
+def twin(
+    as_json: Annotated[bool, typer.Option("--json", help="print the figures as JSON")] = False,
+    sim_s: Annotated[float, typer.Option(help="sim seconds per scene and loop")] = 2.0,
+    jitter_samples: Annotated[int, typer.Option(help="observed states for the jitter figure")] = 1000,
+) -> None:
+    """Real-time factor per scene against the bare mj_step loop; observed-state publish jitter."""
+    from benchmarks.twin import run
+
+    _show(run(sim_s=sim_s, jitter_samples=jitter_samples), as_json, "rtamp bench twin")
+
+
+def _show(figures: dict, as_json: bool, title: str) -> None:
     if as_json:
         sys.stdout.write(msgspec.json.encode(figures).decode() + "\n")
         return
-    table = Table("group", "figure", "value", title="rtamp bench bus")
+    table = Table("group", "figure", "value", title=title)
     for group, values in figures.items():
         for name, value in values.items():
             table.add_row(group, name, f"{value:,.3f}" if isinstance(value, float) else str(value))

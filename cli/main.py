@@ -7,7 +7,7 @@ from __future__ import annotations
 
 import typer
 
-from cli import bench, demo, introspect, recording, stack
+from cli import bench, demo, introspect, recording, rt, stack, twin
 
 __all__ = ["app", "main"]
 
@@ -18,7 +18,7 @@ app = typer.Typer(
     add_completion=False,
 )
 
-for module in (stack, introspect, recording, bench, demo):
+for module in (stack, introspect, recording, bench, demo, twin, rt):
     module.register(app)
 
 

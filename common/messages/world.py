@@ -49,8 +49,8 @@ class ObservedState(msgspec.Struct, frozen=True):
     """The world as the twin sees it at one sim instant: geometric and symbolic.
 
     ``objects`` and ``end_effectors`` map a name to its pose in the world frame.
-    ``tracking_error`` maps an arm to the norm of its commanded minus measured
-    joint positions (rad). ``facts`` are the symbolic facts derived from physics
+    ``tracking_error`` maps an arm to the distance (m) between its commanded
+    and its measured end-effector position. ``facts`` are the symbolic facts derived from physics
     (``bound``, ``on``, ``connected``, ...); a fact absent from the list is false.
     """
 

@@ -1,15 +1,226 @@
-"""The twin service loop on the bus.
+"""The twin on the bus: the physics loop, its clock, and the traffic around it.
 
-It joins the bus, reports health and liveliness and stops cleanly; its domain
-logic (MuJoCo) lands with the issue that builds it, on this same lifecycle.
+Commands, injections and episode requests arrive on zenoh's threads; they are
+queued and applied by the physics loop between control periods, so MuJoCo's
+data is only ever touched by one thread and every change lands on a period
+boundary (which keeps lockstep runs repeatable). Each period the loop applies
+what arrived, publishes the observed state stamped with sim time, waits (for the
+clocked services' tick-acks in lockstep, for the wall clock when free-running)
+and steps the physics.
 """
 
 from __future__ import annotations
 
-from common.runtime import Service
+import logging
+import queue
+import threading
+from collections.abc import Callable
+from typing import Annotated, Literal
 
-__all__ = ["TwinService"]
+import msgspec
+
+from common.config import ServiceConfig
+from common.errors import ConfigError, RtampError
+from common.messages import (
+    CommandResult,
+    EpisodeRequest,
+    GripperCommand,
+    Injection,
+    InjectionResult,
+    JointTrajectorySegment,
+    MoveObject,
+    ObservedState,
+    SetNoise,
+    TickAck,
+)
+from common.runtime import Service, State
+from common.topics import (
+    COMMAND_RESULT,
+    EPISODE,
+    GRIPPER_COMMAND,
+    INJECTION,
+    INJECTION_RESULT,
+    JOINT_COMMAND,
+    OBSERVED,
+    OUTCOME,
+    WORLD,
+    tick_ack_topic,
+)
+from services.twin.clock import Lockstep, Pacer
+from services.twin.sim import Sim
+
+__all__ = ["TwinConfig", "TwinService"]
+
+log = logging.getLogger(__name__)
+
+_REPUBLISH_S = 0.5
+"""While waiting in lockstep, the current tick is re-sent this often, so a late-starting service sees it."""
 
 
-class TwinService(Service):
+class TwinConfig(ServiceConfig, kw_only=True, forbid_unknown_fields=True):
+    """What world to simulate and how to clock it.
+
+    ``observe_hz`` is the control period's rate; it must divide the physics
+    rate. In ``lockstep`` the services in ``clocked`` must ack every tick.
+    """
+
+    scene: str = "pour"
+    seed: int = 0
+    model: str = "openarm"
+    observe_hz: Annotated[float, msgspec.Meta(gt=0, le=500)] = 100.0
+    clock: Literal["free", "lockstep"] = "free"
+    real_time_factor: Annotated[float, msgspec.Meta(gt=0, le=1000)] = 1.0
+    clocked: list[str] = msgspec.field(default_factory=lambda: ["executor", "reactivity"])
+    world_period_s: Annotated[float, msgspec.Meta(gt=0)] = 1.0
+    noise: bool = True
+    freeze_on_estop: bool = False
+    wait_warn_s: Annotated[float, msgspec.Meta(gt=0)] = 5.0
+
+
+class TwinService(Service[TwinConfig]):
+    """Publishes observed state, world description, outcomes; applies commands and faults."""
+
     name = "twin"
+    Config = TwinConfig
+
+    def setup(self) -> None:
+        cfg = self.config
+        self.sim = Sim(cfg.scene, cfg.seed, robot=cfg.model, freeze_on_estop=cfg.freeze_on_estop)
+        if not cfg.noise:
+            self.sim.inject(SetNoise())
+        self._steps = self._steps_per_period(cfg.observe_hz)
+        self._inbox: queue.SimpleQueue[Callable[[], None]] = queue.SimpleQueue()
+        self._waiting_on: list[str] = []
+        self._next_world_ns = 0
+        self.lockstep = Lockstep(cfg.clocked) if cfg.clock == "lockstep" else None
+        self._pacer = Pacer(cfg.real_time_factor)
+        pub = self.bus.publisher
+        self._observed = pub(OBSERVED)
+        self._world, self._outcome = pub(WORLD), pub(OUTCOME)
+        self._injection_result, self._command_result = pub(INJECTION_RESULT), pub(COMMAND_RESULT)
+        queued = self._queued
+        self.bus.subscribe(JOINT_COMMAND, queued(self._on_joint_command))
+        self.bus.subscribe(GRIPPER_COMMAND, queued(self._on_gripper_command))
+        self.bus.subscribe(INJECTION, queued(self._on_injection))
+        self.bus.subscribe(EPISODE, queued(self._on_episode))
+        if self.lockstep is not None:
+            for service in cfg.clocked:
+                self.bus.subscribe(tick_ack_topic(service), self._on_tick_ack)
+
+    def _steps_per_period(self, hz: float) -> int:
+        period_ns = 1e9 / hz
+        steps = round(period_ns / self.sim.dt_ns)
+        if steps < 1 or abs(steps * self.sim.dt_ns - period_ns) > 1:
+            physics_hz = 1e9 / self.sim.dt_ns
+            raise ConfigError(f"observe_hz={hz:g} must divide the physics rate of {physics_hz:g} Hz")
+        return steps
+
+    def run(self, stop: threading.Event) -> None:
+        self._pacer.restart(self.sim.time_ns)
+        while not stop.is_set():
+            self._drain()
+            observed = self.sim.observe(self._observed.header(self.sim.time_ns))
+            self._observed.publish(observed)
+            self._publish_world_if_due()
+            if self.lockstep is not None and not self._wait_for_acks(observed, stop):
+                return
+            self._drain()
+            self.sim.step(self._steps)
+            if self.lockstep is None:
+                self._pacer.wait_until(self.sim.time_ns, stop)
+
+    def condition(self) -> tuple[State, str]:
+        if self._waiting_on:
+            return "degraded", f"lockstep: waiting for tick-acks from {', '.join(self._waiting_on)}"
+        return "ready", ""
+
+    def _wait_for_acks(self, observed: ObservedState, stop: threading.Event) -> bool:
+        """Block until every clocked service acked this tick; False when asked to stop."""
+        waited = 0.0
+        while missing := self.lockstep.wait(observed.header.stamp_ns, _REPUBLISH_S):
+            if stop.is_set():
+                return False
+            waited += _REPUBLISH_S
+            if waited >= self.config.wait_warn_s and self._waiting_on != missing:
+                log.warning("lockstep tick %d ns: no ack yet from %s", observed.header.stamp_ns, missing)
+                self._waiting_on = missing
+            self._observed.publish(observed)
+        self._waiting_on = []
+        return True
+
+    def _publish_world_if_due(self, force: bool = False) -> None:
+        if force or self.sim.time_ns >= self._next_world_ns:
+            self._world.publish(self.sim.world(self._world.header(self.sim.time_ns)))
+            self._next_world_ns = self.sim.time_ns + round(self.config.world_period_s * 1e9)
+
+    def _queued(self, handler: Callable[[msgspec.Struct], None]) -> Callable[[msgspec.Struct], None]:
+        """Defer a handler to the physics loop's next period boundary."""
+        return lambda msg: self._inbox.put(lambda: handler(msg))
+
+    def _drain(self) -> None:
+        while True:
+            try:
+                apply = self._inbox.get_nowait()
+            except queue.Empty:
+                return
+            apply()
+
+    def _on_tick_ack(self, ack: TickAck) -> None:
+        self.lockstep.ack(ack.service, ack.stamp_ns)
+
+    def _on_joint_command(self, cmd: JointTrajectorySegment) -> None:
+        self._command(cmd.command_id, lambda: self.sim.command_trajectory(cmd.start_ns, cmd.trajectory))
+
+    def _on_gripper_command(self, cmd: GripperCommand) -> None:
+        self._command(cmd.command_id, lambda: self.sim.command_gripper(cmd.start_ns, cmd.target))
+
+    def _command(self, command_id: str, apply: Callable[[], None]) -> None:
+        """Apply a command; a refused one stops the robot where it is, as a real controller would."""
+        try:
+            apply()
+        except RtampError as err:
+            self.sim.hold()
+            self._refuse(command_id, err)
+
+    def _refuse(self, command_id: str, err: RtampError) -> None:
+        """Answer a command or episode request that could not be carried out; the robot holds."""
+        log.warning("refused %s: %s", command_id, err)
+        header = self._command_result.header(self.sim.time_ns)
+        self._command_result.publish(
+            CommandResult(header=header, command_id=command_id, status="refused", reason=str(err))
+        )
+
+    def _on_injection(self, msg: Injection) -> None:
+        status, reason = "applied", ""
+        try:
+            self.sim.inject(msg.fault)
+        except RtampError as err:
+            log.warning("refused injection %s: %s", msg.request_id, err)
+            status, reason = "refused", str(err)
+        header = self._injection_result.header(self.sim.time_ns)
+        self._injection_result.publish(
+            InjectionResult(header=header, request_id=msg.request_id, status=status, reason=reason)
+        )
+        if isinstance(msg.fault, MoveObject) and status == "applied":
+            self._publish_world_if_due(force=True)
+
+    def _on_episode(self, msg: EpisodeRequest) -> None:
+        if msg.action == "outcome":
+            self._publish_outcome(msg.request_id, final=False)
+            return
+        ended = self.sim.outcome(self._outcome.header(self.sim.time_ns), final=True)
+        try:
+            self.sim.reset(msg.scene or None, msg.seed)
+        except RtampError as err:
+            self._refuse(msg.request_id, err)
+            return
+        self._outcome.publish(msgspec.structs.replace(ended, request_id=msg.request_id))
+        if self.lockstep is not None:
+            self.lockstep.restart()
+        self._pacer.restart(self.sim.time_ns)
+        self._next_world_ns = 0
+        self._publish_world_if_due(force=True)
+
+    def _publish_outcome(self, request_id: str, *, final: bool) -> None:
+        outcome = self.sim.outcome(self._outcome.header(self.sim.time_ns), final=final)
+        self._outcome.publish(msgspec.structs.replace(outcome, request_id=request_id))
