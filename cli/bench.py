@@ -42,6 +42,26 @@ def twin(
     _show(run(sim_s=sim_s, jitter_samples=jitter_samples), as_json, "rtamp bench twin")
 
 
+@bench_app.command("reactivity")
+def reactivity(
+    as_json: Annotated[bool, typer.Option("--json", help="print the figures as JSON")] = False,
+    samples: Annotated[
+        int, typer.Option(help="observed states per size (a third of it at 1000 monitors)")
+    ] = 1500,
+    sizes: Annotated[str, typer.Option(help="active monitor counts, comma-separated")] = "10,100,1000",
+    e2e_samples: Annotated[
+        int, typer.Option(help="observed states for the end-to-end run (a fifth deviate)")
+    ] = 500,
+    rate_hz: Annotated[float, typer.Option(help="end-to-end publishing rate (wall)")] = 100.0,
+) -> None:
+    """Monitor processing per sample against a py_trees tree of the same checks; bus end to end."""
+    from benchmarks.reactivity import run
+
+    counts = tuple(int(n) for n in sizes.split(","))
+    figures = run(samples_per_size=samples, sizes=counts, e2e_samples=e2e_samples, rate_hz=rate_hz)
+    _show(figures, as_json, "rtamp bench reactivity")
+
+
 def _show(figures: dict, as_json: bool, title: str) -> None:
     if as_json:
         sys.stdout.write(msgspec.json.encode(figures).decode() + "\n")

@@ -35,10 +35,12 @@ from common.messages import (
     PlanUpdateResult,
     PolicyResult,
     ReactionRequest,
+    RobotGeometry,
     StepEvent,
     TickAck,
     WorldDescription,
 )
+from common.messages.reactivity import ReactionEvent
 
 __all__ = [
     "ROOT",
@@ -150,6 +152,7 @@ INJECTION_RESULT = Topic("twin", "injection_result", InjectionResult)
 WORLD = Topic("twin", "world", WorldDescription)
 COMMAND_RESULT = Topic("twin", "command_result", CommandResult)
 OUTCOME = Topic("twin", "outcome", Outcome)
+GEOMETRY = Topic("twin", "geometry", RobotGeometry)
 PLAN = Topic("planner", "plan", Plan)
 PLAN_FAILURE = Topic("planner", "plan_failure", PlanFailure)
 PLAN_UPDATE = Topic("planner", "update", PlanUpdate)
@@ -163,6 +166,7 @@ UPDATE_RESULT = Topic("executor", "update_result", PlanUpdateResult)
 OPERATOR_REQUEST = Topic("executor", "operator_request", OperatorRequest)
 REACTION = Topic("reactivity", "reaction", ReactionRequest)
 MONITOR_STATUS = Topic("reactivity", "monitor_status", MonitorStatus)
+REACTION_EVENT = Topic("reactivity", "event", ReactionEvent)
 VERDICT = Topic("detector", "verdict", DetectorVerdict)
 INJECTION = Topic("operator", "injection", Injection)
 OPERATOR_ANSWER = Topic("operator", "answer", OperatorAnswer)
@@ -177,6 +181,7 @@ TOPICS: dict[str, Topic] = {
         WORLD,
         COMMAND_RESULT,
         OUTCOME,
+        GEOMETRY,
         PLAN,
         PLAN_FAILURE,
         PLAN_UPDATE,
@@ -190,6 +195,7 @@ TOPICS: dict[str, Topic] = {
         OPERATOR_REQUEST,
         REACTION,
         MONITOR_STATUS,
+        REACTION_EVENT,
         VERDICT,
         INJECTION,
         OPERATOR_ANSWER,

@@ -35,6 +35,7 @@ processes:
       - twin/injection_result: InjectionResult
       - twin/command_result: CommandResult
       - twin/outcome: Outcome
+      - twin/geometry: RobotGeometry
 
   planner:
     command: $python -m services.planner
@@ -65,6 +66,7 @@ processes:
     publishes:
       - reactivity/reaction: ReactionRequest
       - reactivity/monitor_status: MonitorStatus
+      - reactivity/event: ReactionEvent
       - reactivity/tick_ack: TickAck
 
   detector:

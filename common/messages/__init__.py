@@ -47,6 +47,8 @@ from common.messages.reactivity import (
 )
 from common.messages.service import Health
 from common.messages.world import (
+    BodyGeom,
+    BodyGeometry,
     CommandResult,
     EpisodeRequest,
     Injection,
@@ -60,6 +62,8 @@ from common.messages.world import (
     ObservedState,
     Outcome,
     PerceptionBias,
+    Rgba,
+    RobotGeometry,
     SetEStop,
     SetNoise,
     SetReleaseForce,
@@ -71,6 +75,8 @@ __all__ = [
     "POLICIES",
     "SEVERITY",
     "Action",
+    "BodyGeom",
+    "BodyGeometry",
     "CommandResult",
     "DetectorVerdict",
     "EpisodeRequest",
@@ -110,6 +116,8 @@ __all__ = [
     "Pose",
     "Quat",
     "ReactionRequest",
+    "Rgba",
+    "RobotGeometry",
     "SetEStop",
     "SetNoise",
     "SetReleaseForce",

@@ -1,4 +1,4 @@
-"""Reactivity traffic: monitor start/stop, reaction requests, policy results, monitor status.
+"""Reactivity traffic: monitor start/stop, reaction requests, policy results, monitor status, events.
 
 Policies are robot-agnostic names ordered by severity; :data:`SEVERITY` is the
 one place that order is written down.
@@ -15,11 +15,14 @@ from common.messages.base import Finite, Header, NonNegInt, Pose
 __all__ = [
     "POLICIES",
     "SEVERITY",
+    "EventKind",
     "MonitorCommand",
     "MonitorInfo",
     "MonitorStatus",
+    "PendingReaction",
     "Policy",
     "PolicyResult",
+    "ReactionEvent",
     "ReactionRequest",
     "Trigger",
 ]
@@ -46,7 +49,11 @@ class Trigger(msgspec.Struct, frozen=True):
     """Why one monitor asked for a reaction: its RT, binding, and the deviation it saw.
 
     ``offsets`` maps an object to its observed-minus-expected pose, which a
-    ``geom.adapt`` policy uses to shift the remaining path.
+    ``geom.adapt`` policy uses to shift the remaining path; ``observed`` and
+    ``expected`` carry the two poses themselves (world frame; for an object in
+    hand, expected is where the planned grasp puts it in the hand as observed).
+    ``policy`` is the rung of this monitor's own ladder it asked for, which may
+    be below the request's policy when a more severe trigger won the selection.
     """
 
     rt: str
@@ -55,6 +62,12 @@ class Trigger(msgspec.Struct, frozen=True):
     detail: str = ""
     value: Finite = 0.0
     offsets: dict[str, Pose] = {}
+    policy: Policy | None = None
+    threshold: Finite = 0.0
+    stamp_ns: NonNegInt = 0
+    observed: dict[str, Pose] = {}
+    expected: dict[str, Pose] = {}
+    parameters: dict[str, Finite] = {}
 
 
 class ReactionRequest(msgspec.Struct, frozen=True):
@@ -69,6 +82,8 @@ class ReactionRequest(msgspec.Struct, frozen=True):
     step_id: str = ""
     triggers: list[Trigger] = []
     attempt: NonNegInt = 0
+    supersedes: str = ""
+    reason: str = ""
 
 
 class PolicyResult(msgspec.Struct, frozen=True):
@@ -82,7 +97,15 @@ class PolicyResult(msgspec.Struct, frozen=True):
 
 
 class MonitorInfo(msgspec.Struct, frozen=True):
-    """One live monitor instance and where it stands on its ladder."""
+    """One live monitor instance and where it stands on its ladder.
+
+    ``value`` is the monitored quantity now and ``threshold`` the value it is
+    compared with (units of the monitoring function); ``parameters`` are the
+    parameters in effect and ``parameter_sources`` the level of the RT's
+    hierarchy each came from (``default``, ``actions.pour``,
+    ``actions.pour.args[0]``). ``request_id`` names the pending request it is
+    part of, if any.
+    """
 
     monitor_id: str
     rt: str
@@ -90,10 +113,59 @@ class MonitorInfo(msgspec.Struct, frozen=True):
     state: Literal["active", "triggered", "timed_out", "inactive"] = "active"
     value: Finite = 0.0
     ladder_index: NonNegInt = 0
+    function: str = ""
+    threshold: Finite = 0.0
+    parameters: dict[str, Finite] = {}
+    parameter_sources: dict[str, str] = {}
+    detail: str = ""
+    since_ns: NonNegInt = 0
+    request_id: str = ""
+
+
+class PendingReaction(msgspec.Struct, frozen=True):
+    """The reaction request waiting for its answer, and the monitors it covers."""
+
+    request_id: str
+    policy: Policy
+    monitors: list[str] = []
+    attempt: NonNegInt = 0
+    since_ns: NonNegInt = 0
 
 
 class MonitorStatus(msgspec.Struct, frozen=True):
-    """All monitor instances of the reactivity service, published on change and periodically."""
+    """All monitor instances of the reactivity service, published on change and periodically.
+
+    ``library`` names the loaded RTs; ``errors`` lists RT files refused at
+    load (file, line, field, what was expected); ``handled`` counts the input
+    messages handled so far, by type name (a query for the status answers
+    with the live counts, so a client can tell when its message was handled).
+    """
 
     header: Header
     monitors: list[MonitorInfo] = []
+    pending: PendingReaction | None = None
+    library: list[str] = []
+    errors: list[str] = []
+    handled: dict[str, NonNegInt] = {}
+
+
+EventKind = Literal[
+    "triggered", "requested", "merged", "superseded", "escalated", "exhausted", "resolved", "timed_out"
+]
+
+
+class ReactionEvent(msgspec.Struct, frozen=True):
+    """Something happened to a reaction: a monitor triggered, a request went out, was merged
+    into, superseded, escalated, exhausted its ladder, or was resolved; an explicit monitor
+    timed out.
+
+    ``monitors`` are the monitor ids concerned; ``detail`` says why in words.
+    """
+
+    header: Header
+    kind: EventKind
+    request_id: str = ""
+    policy: Policy | None = None
+    monitors: list[str] = []
+    detail: str = ""
+    attempt: NonNegInt = 0

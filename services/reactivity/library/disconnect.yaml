@@ -1,0 +1,20 @@
+# Disconnect (RT paper, III-D, VI-D): an explicit monitor, started and stopped
+# by the pull step that names it (Step.monitors: [disconnect]), with bindings
+# from the executor's MonitorCommand (at least `hand`). While the plug holds,
+# the hand lags its command; when the plug comes free the lag drops, and the
+# step completes early. If no drop comes before the step ends or timeout_s
+# passes, the timeout ladder handles the failed disconnection.
+description: The plug leaves its socket during the pull.
+activation: explicit
+monitoring:
+  function: signal_drop
+  state: ee_lag(?hand)
+reaction:
+  trigger: [step.complete]
+  timeout: [symb.replan, teleop.error]
+  timeout_s: 8.0
+parameters:
+  default:
+    min_peak: 0.008
+    drop_fraction: 0.6
+    debounce_s: 0.02

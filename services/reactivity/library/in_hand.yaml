@@ -1,0 +1,31 @@
+# In Hand (RT paper, sections III-A, IV, VI-A): the object in a hand sits where
+# the plan put it. One monitor per `bound(?object, ?hand)` the plan expects,
+# from the grasp to the release, comparing the object's observed pose in the
+# hand's frame with the planned grasp transform.
+description: The pose of a held object in its hand matches the planned grasp.
+activation: "expected: bound(?object, ?hand)"
+monitoring:
+  function: pose_deviation
+  state: in_hand(?object, ?hand)
+reaction:
+  trigger: [geom.adapt, geom.replan, symb.replan, teleop.error]
+parameters:
+  # Pick-and-place tolerates a sloppy grasp; pouring does not, and pouring into
+  # a narrow bottle needs the tightest tolerance of all (paper, III-C).
+  default:
+    position_m: 0.03
+    orientation_rad: 0.35
+    debounce_s: 0.06
+  actions:
+    pour:
+      params: {position_m: 0.012, orientation_rad: 0.15}
+      args:
+        - match: {target: narrow_bottle}
+          params: {position_m: 0.006, orientation_rad: 0.08}
+        - match: {target: big_bowl}
+          params: {position_m: 0.02}
+    place:
+      params: {position_m: 0.025}
+      args:
+        - match: {target: coaster}
+          params: {position_m: 0.015}

@@ -1,0 +1,25 @@
+# Object Localization (RT paper, VI-A): an object the plan works with, and that
+# no hand holds, is where the plan believes it is. Same monitoring function and
+# the same ladder as in_hand: only the activation and the state differ.
+description: A free object the plan relies on is where the plan expects it.
+activation: "expected: pose(?object) and expected: not bound(?object, ?_hand)"
+monitoring:
+  function: pose_deviation
+  state: object_pose(?object)
+reaction:
+  trigger: [geom.adapt, geom.replan, symb.replan, teleop.error]
+parameters:
+  default:
+    position_m: 0.03
+    orientation_rad: 0.5
+    debounce_s: 0.06
+  actions:
+    pour:
+      params: {position_m: 0.015}
+      args:
+        - match: {target: narrow_bottle, "?object": narrow_bottle}
+          params: {position_m: 0.006}
+    place:
+      args:
+        - match: {"?object": coaster}
+          params: {position_m: 0.015}

@@ -1,0 +1,83 @@
+"""``signal_drop``: a signal that rose falls back, e.g. the hand catching up with its command
+when a plug leaves its socket.
+
+States: ``ee_lag(hand[, axis])``, the distance between the commanded and the
+measured end-effector position (along ``x``, ``y`` or ``z``, or in norm), and
+``tracking_error(arm)``, the joint-space tracking error the twin reports. The
+monitor keeps the peak since it was armed; once the peak has reached
+``min_peak`` it triggers when the signal is below ``(1 - drop_fraction)``
+times the peak (for ``debounce_s``).
+"""
+
+from __future__ import annotations
+
+from typing import ClassVar
+
+import numpy as np
+
+from services.reactivity.conditions import Condition, Literal
+from services.reactivity.monitors.base import (
+    Context,
+    Measure,
+    MonitorFunction,
+    Param,
+    StateError,
+    single_atom,
+)
+from services.reactivity.snapshot import Snapshot
+
+__all__ = ["SignalDrop"]
+
+STATES = {"ee_lag": ("hand", "[axis]"), "tracking_error": ("arm",)}
+AXES = {"x": 0, "y": 1, "z": 2, "norm": None}
+
+
+def _signal(snap: Snapshot, kind: str, args: tuple[str, ...]) -> float:
+    if kind == "tracking_error":
+        return snap.observed.tracking_error.get(args[0], np.nan)
+    commanded = snap.expected.commanded_ee.get(args[0])
+    measured = snap.observed.end_effectors.get(args[0])
+    if commanded is None or measured is None:
+        return np.nan
+    c, m = commanded.position, measured.position
+    delta = np.array([c.x - m.x, c.y - m.y, c.z - m.z])
+    axis = AXES[args[1] if len(args) > 1 else "norm"]
+    return float(np.linalg.norm(delta) if axis is None else abs(delta[axis]))
+
+
+class SignalDrop(MonitorFunction):
+    name = "signal_drop"
+    summary = "a signal that rose above min_peak drops by drop_fraction of its peak"
+    params: ClassVar[dict[str, Param]] = {
+        "min_peak": Param(None, "the signal must first reach this (units of the signal)", 0),
+        "drop_fraction": Param(0.5, "trigger below (1 - drop_fraction) times the peak", 0, 1),
+    }
+
+    @classmethod
+    def check_state(cls, state: Condition) -> None:
+        single_atom(state, STATES, cls.name)
+        atom = state.literals[0].atom
+        if atom.predicate == "ee_lag" and len(atom.args) == 2 and atom.args[1] not in AXES:
+            raise StateError(f"the axis of ee_lag is one of {', '.join(AXES)}; got {atom.args[1]!r}")
+
+    def prepare(self, states: list[tuple[Literal, ...]]) -> list[tuple[str, tuple[str, ...]]]:
+        return [(lit.atom.predicate, tuple(str(a) for a in lit.atom.args)) for (lit,) in states]
+
+    def measure(
+        self,
+        prepared: list[tuple[str, tuple[str, ...]]],
+        snap: Snapshot,
+        params: dict[str, np.ndarray],
+        memory: np.ndarray,
+    ) -> Measure:
+        value = np.array([_signal(snap, kind, args) for kind, args in prepared], dtype=float)
+        np.fmax(memory, value, out=memory)
+        armed = memory >= params["min_peak"]
+        threshold = np.where(armed, memory * (1.0 - params["drop_fraction"]), params["min_peak"])
+        violated = armed & (value < threshold)  # NaN (no data) compares False
+        clear = ~violated & ~np.isnan(value)
+        return Measure(value, threshold, violated, clear)
+
+    def context(self, prepared: list[tuple[str, tuple[str, ...]]], snap: Snapshot, row: int) -> Context:
+        kind, args = prepared[row]
+        return Context(detail=f"{kind}({', '.join(args)}) dropped from its peak")

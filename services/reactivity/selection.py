@@ -1,0 +1,77 @@
+"""Reaction selection: of the monitors that trigger together, the highest severity wins.
+
+"Together" is a window of sim time opened by the first trigger; at the first
+sample at least ``window_s`` later the window closes and everything offered
+in it goes out as *one* request of the highest policy, carrying every
+trigger (two deviating objects: one geometric replan that knows both).
+``exec.halt`` does not wait: it closes the window on the sample that shows it.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Iterable
+from typing import NamedTuple
+
+from common.messages import SEVERITY, Trigger
+
+__all__ = ["HALT", "LAST_RESORT", "Rung", "Selector", "highest"]
+
+HALT = "exec.halt"
+LAST_RESORT = "teleop.error"
+
+
+class Rung(NamedTuple):
+    """One monitor's place on its ladder: ``ladder[index]`` is the policy it asks for.
+
+    ``index == len(ladder)`` is the last resort (``teleop.error``) after the
+    ladder ran out.
+    """
+
+    monitor_id: str
+    ladder: tuple[str, ...]
+    index: int
+    trigger: Trigger
+
+    @property
+    def policy(self) -> str:
+        return self.ladder[self.index] if self.index < len(self.ladder) else LAST_RESORT
+
+    def next(self, failed: str) -> Rung | None:
+        """The rung above ``failed`` on this ladder, the last resort after it, or None when done."""
+        for j in range(self.index, len(self.ladder)):
+            if SEVERITY[self.ladder[j]] > SEVERITY[failed]:
+                return self._replace(index=j)
+        if SEVERITY[failed] < SEVERITY[LAST_RESORT]:
+            return self._replace(index=len(self.ladder))
+        return None
+
+
+def highest(rungs: Iterable[Rung]) -> str:
+    """The most severe policy asked for."""
+    return max((r.policy for r in rungs), key=SEVERITY.__getitem__)
+
+
+class Selector:
+    """Collects triggers over a sim-time window; hands back the batch when it closes."""
+
+    def __init__(self, window_s: float) -> None:
+        self.window_ns = round(window_s * 1e9)
+        self._batch: list[Rung] = []
+        self._opened_ns = 0
+
+    def offer(self, rungs: list[Rung], now_ns: int) -> list[Rung]:
+        """Add this sample's triggers; return the batch if the window closes now, else []."""
+        if rungs and not self._batch:
+            self._opened_ns = now_ns
+        self._batch += rungs
+        if not self._batch:
+            return []
+        halting = any(r.policy == HALT for r in rungs)
+        if halting or now_ns - self._opened_ns >= self.window_ns:
+            batch, self._batch = self._batch, []
+            return batch
+        return []
+
+    def drop(self, monitor_ids: set[str]) -> None:
+        """Forget triggers of monitors that went away before the window closed."""
+        self._batch = [r for r in self._batch if r.monitor_id not in monitor_ids]

@@ -1,0 +1,223 @@
+"""The whole domain fed lists of real messages: what the issue asks, without a bus."""
+
+from __future__ import annotations
+
+import pytest
+
+from common.messages import DetectorVerdict, Fact, Pose, Vec3
+from tests.services.reactivity.builders import (
+    MS,
+    PERIOD_NS,
+    SYMBOLIC_RT,
+    applied,
+    engine,
+    events,
+    expected,
+    header,
+    monitor_command,
+    not_applicable,
+    observed,
+    requests,
+    run,
+    samples,
+    step_event,
+    write_rt,
+)
+
+IN_HAND = "in_hand(hand=right, object=container)"
+TARGET = "object_localization(object=target)"
+
+
+def _triggers(action: str, args: dict[str, str], dx: float) -> bool:
+    eng = engine()
+    eng.handle(expected(action, args))
+    return bool(requests(run(eng, samples(0, 20, container_dx=dx))))
+
+
+@pytest.mark.parametrize(
+    ("action", "args", "dx", "fires"),
+    [
+        ("pick", {}, 0.02, False),
+        ("pick", {}, 0.035, True),
+        ("pour", {"target": "big_bowl"}, 0.015, False),
+        ("pour", {}, 0.015, True),
+        ("pour", {"target": "big_bowl"}, 0.009, False),
+        ("pour", {"target": "narrow_bottle"}, 0.009, True),
+        ("pour", {"target": "narrow_bottle"}, 0.004, False),
+    ],
+)
+def test_in_hand_triggers_above_the_tolerance_for_the_action_in_effect_and_not_below(action, args, dx, fires):
+    assert _triggers(action, args, dx) is fires
+
+
+def test_noise_within_the_debounce_does_not_trigger():
+    eng = engine()
+    eng.handle(expected("pour", {"target": "narrow_bottle"}))
+    noisy = [observed(i * PERIOD_NS, container_dx=0.02 if i % 4 < 2 else 0.0) for i in range(100)]
+    assert requests(run(eng, noisy)) == []
+
+
+def test_in_hand_and_object_localization_together_give_one_merged_request_with_both_objects():
+    eng = engine()
+    eng.handle(expected("pour"))
+    out = run(eng, samples(0, 12, container_dx=0.03, target_dx=0.05))
+    (req,) = requests(out)
+    assert req.policy == "geom.adapt"
+    assert {t.monitor_id for t in req.triggers} == {IN_HAND, TARGET}
+    by_object = {name: t for t in req.triggers for name in t.offsets}
+    assert by_object["target"].offsets["target"].position.x == pytest.approx(0.05)
+    assert by_object["target"].observed["target"].position.x == pytest.approx(0.5)
+    assert by_object["target"].expected["target"].position.x == pytest.approx(0.45)
+    (replan,) = requests(eng.handle(not_applicable(req)))
+    assert replan.policy == "geom.replan" and {t.monitor_id for t in replan.triggers} == {IN_HAND, TARGET}
+
+
+def test_geom_and_symb_replans_together_give_symb_replan(tmp_path):
+    write_rt(tmp_path, "upright", SYMBOLIC_RT)
+    eng = engine(tmp_path)
+    eng.handle(expected("pour"))
+    tilted = [observed(i * PERIOD_NS, container_dx=0.05) for i in range(5)]
+    tilted += [
+        o.__class__(
+            header=o.header,
+            objects=o.objects,
+            end_effectors=o.end_effectors,
+            facts=[Fact("tilted", ("container",))],
+        )
+        for o in samples(5 * PERIOD_NS, 8, container_dx=0.05)
+    ]
+    (req,) = requests(run(eng, tilted))
+    assert req.policy == "symb.replan"
+    assert {t.monitor_id: t.policy for t in req.triggers} == {
+        IN_HAND: "geom.adapt",
+        "upright(hand=right, object=container)": "symb.replan",
+    }
+
+
+def test_not_applicable_replies_walk_the_ladder_to_teleop():
+    eng = engine()
+    eng.handle(expected("pour"))
+    (req,) = requests(run(eng, samples(0, 12, container_dx=0.05)))
+    policies = [req.policy]
+    for _ in range(3):
+        (req,) = requests(eng.handle(not_applicable(req)))
+        policies.append(req.policy)
+    assert policies == ["geom.adapt", "geom.replan", "symb.replan", "teleop.error"]
+    last = eng.handle(not_applicable(req))
+    assert requests(last) == [] and [e.kind for e in events(last)] == ["exhausted"]
+
+
+def _pulling(t_ns: int, lag: float) -> object:
+    obs = observed(t_ns)
+    hand = Pose(position=Vec3(0.3 - lag, 0.0, 0.1))
+    return obs.__class__(header=obs.header, objects=obs.objects, end_effectors={"right": hand})
+
+
+def _disconnect_engine():
+    eng = engine()
+    eng.handle(
+        expected("unplug", {}, commanded_ee={"right": Pose(position=Vec3(0.3, 0.0, 0.1))}, step="pull")
+    )
+    eng.handle(monitor_command("start", "disconnect", "pull", {"hand": "right"}))
+    return eng
+
+
+def test_disconnect_is_started_by_its_step_and_completes_it_on_the_drop():
+    eng = _disconnect_engine()
+    lags = [0.001] * 3 + [0.012] * 20 + [0.002] * 5
+    out = run(eng, [_pulling(i * PERIOD_NS, lag) for i, lag in enumerate(lags)])
+    (req,) = requests(out)
+    assert req.policy == "step.complete" and req.step_id == "pull"
+    assert req.header.stamp_ns == 26 * PERIOD_NS  # the drop at 23, 20 ms debounce, 10 ms window
+    out = eng.handle(step_event("pull", "preempted"))
+    assert [e.kind for e in events(out)] == ["resolved"]
+    assert "disconnect(hand=right)@pull" not in {m.monitor_id for m in eng.status().monitors}
+
+
+def test_disconnect_runs_its_timeout_ladder_when_no_drop_comes_within_timeout_s():
+    eng = _disconnect_engine()
+    out = run(eng, [_pulling(t, 0.012) for t in range(0, 8_030 * MS, PERIOD_NS)])
+    (req,) = requests(out)
+    assert req.policy == "symb.replan" and req.header.stamp_ns == 8_010 * MS
+    (timed_out,) = events(out, "timed_out")
+    assert "timed out after 8.000 s" in timed_out.detail
+    (nxt,) = requests(eng.handle(not_applicable(req)))
+    assert nxt.policy == "teleop.error"
+
+
+def test_disconnect_stops_with_its_step_and_then_runs_its_timeout_ladder():
+    eng = _disconnect_engine()
+    run(eng, [_pulling(i * PERIOD_NS, 0.012) for i in range(10)])
+    out = eng.handle(step_event("pull", "finished"))
+    assert [e.kind for e in events(out)] == ["timed_out"]
+    (req,) = requests(run(eng, samples(10 * PERIOD_NS, 2)))
+    assert req.policy == "symb.replan"
+    assert "disconnect(hand=right)@pull" not in {m.monitor_id for m in eng.status().monitors}
+
+
+def test_estop_wins_over_everything_on_the_first_sample_that_shows_it():
+    eng = engine()
+    eng.handle(expected("pour"))
+    out = run(eng, samples(0, 7, container_dx=0.05))  # in_hand triggered at 60 ms: the window is open
+    assert requests(out) == [] and events(out, "triggered")
+    (req,) = requests(eng.handle(observed(7 * PERIOD_NS - 5 * MS, container_dx=0.05, estop=True)))
+    assert req.policy == "exec.halt" and req.header.stamp_ns == 65 * MS
+    assert {t.monitor_id for t in req.triggers} == {"estop()", IN_HAND}
+
+
+def test_estop_supersedes_a_pending_replan_and_resolves_when_released():
+    eng = engine()
+    eng.handle(expected("pour"))
+    (first,) = requests(run(eng, samples(0, 12, container_dx=0.05)))
+    (halt,) = requests(eng.handle(observed(12 * PERIOD_NS, container_dx=0.05, estop=True)))
+    assert halt.policy == "exec.halt" and halt.supersedes == first.request_id
+    out = eng.handle(observed(13 * PERIOD_NS))
+    assert [e.kind for e in events(out)] == ["resolved"]
+    assert requests(eng.handle(applied(first))) == []
+
+
+def test_monitors_re_arm_only_when_the_executor_reports_the_update_applied():
+    eng = engine()
+    eng.handle(expected("pour"))
+    (req,) = requests(run(eng, samples(0, 12, container_dx=0.05)))
+    assert requests(run(eng, samples(12 * PERIOD_NS, 50, container_dx=0.05))) == []
+    eng.handle(expected("pour", revision=1))
+    assert requests(run(eng, samples(62 * PERIOD_NS, 20, container_dx=0.05))) == []
+    eng.handle(applied(req))
+    (again,) = requests(run(eng, samples(82 * PERIOD_NS, 20, container_dx=0.05)))
+    assert again.request_id != req.request_id and again.revision == 1
+
+
+def test_a_new_rt_with_a_learned_failure_monitor_from_a_temporary_directory(tmp_path):
+    write_rt(
+        tmp_path,
+        "detector",
+        'activation: "action(pour)"\nmonitoring: {function: learned_failure, state: verdict}\n'
+        "reaction: {trigger: [geom.replan, symb.replan]}\nparameters: {default: {threshold: 0.7}}\n",
+    )
+    eng = engine(tmp_path, builtin=False)
+    eng.handle(expected("pour"))
+    verdict = DetectorVerdict(
+        header=header(),
+        plan_id="p1",
+        action_id="p1-a1",
+        action_name="pour",
+        success=0.1,
+        failure=0.9,
+        final=False,
+    )
+    assert requests(run(eng, samples(0, 3))) == []
+    eng.handle(verdict)
+    (req,) = requests(run(eng, samples(3 * PERIOD_NS, 3)))
+    assert req.policy == "geom.replan" and req.triggers[0].value == pytest.approx(0.9)
+
+
+def test_status_shows_each_instance_its_reading_and_where_its_parameters_came_from():
+    eng = engine()
+    eng.handle(expected("pour", {"target": "narrow_bottle"}))
+    run(eng, samples(0, 2, container_dx=0.004))
+    info = {m.monitor_id: m for m in eng.status().monitors}[IN_HAND]
+    assert info.state == "active" and info.function == "pose_deviation"
+    assert info.value == pytest.approx(0.004) and info.threshold == pytest.approx(0.006)
+    assert info.parameter_sources["position_m"] == "actions.pour.args[0]"
+    assert info.bindings == {"object": "container", "hand": "right"}

@@ -1,0 +1,173 @@
+"""Monitoring functions, each over a batch of instances, and the registry users extend."""
+
+from __future__ import annotations
+
+import math
+import textwrap
+
+import numpy as np
+import pytest
+
+from common.messages import DetectorVerdict, Fact, ObservedState, Pose, Quat, Vec3
+from services.reactivity import monitors
+from services.reactivity.conditions import parse
+from services.reactivity.facts import ViewCache
+from services.reactivity.instances import ground
+from services.reactivity.monitors import (
+    FactMonitor,
+    LearnedFailure,
+    MonitorFunction,
+    PoseDeviation,
+    SignalDrop,
+    StateError,
+)
+from services.reactivity.snapshot import Snapshot, TableCache
+from tests.services.reactivity.builders import expected, header, observed
+
+YAW_90 = Quat(math.cos(math.pi / 4), 0.0, 0.0, math.sin(math.pi / 4))
+
+
+def snapshot(obs: ObservedState, exp=None, verdicts=None) -> Snapshot:
+    exp = exp or expected()
+    return Snapshot(obs, exp, ViewCache().views(obs, exp), verdicts or {}, TableCache())
+
+
+def measure(function: type[MonitorFunction], states: list[tuple[str, dict]], snap: Snapshot, **params: float):
+    fn = function()
+    grounded = [ground(parse(text).literals, binding) for text, binding in states]
+    defaults = {k: p.default for k, p in function.parameters().items() if p.default is not None}
+    columns = {k: np.full(len(states), v) for k, v in {**defaults, **params}.items()}
+    memory = np.full(len(states), function.memory_start)
+    prepared = fn.prepare(grounded)
+    return fn, prepared, fn.measure(prepared, snap, columns, memory), memory
+
+
+HELD = ("in_hand(?o, ?h)", {"o": "container", "h": "right"})
+
+
+def test_pose_deviation_compares_an_object_in_hand_in_the_hands_frame():
+    rotated = observed(0).end_effectors["right"]
+    obs = ObservedState(
+        header=header(0),
+        objects={"container": Pose(position=Vec3(0.3, 0.0, 0.15), orientation=YAW_90)},
+        end_effectors={"right": Pose(position=rotated.position, orientation=YAW_90)},
+    )
+    _, _, m, _ = measure(PoseDeviation, [HELD], snapshot(obs), position_m=0.01)
+    assert m.value[0] == pytest.approx(0.0, abs=1e-9)
+    assert not m.violated[0]
+
+
+def test_pose_deviation_triggers_on_position_or_orientation_and_reports_both_poses():
+    obs = observed(0, container_dx=0.02, target_dx=0.001)
+    states = [HELD, ("object_pose(?o)", {"o": "target"})]
+    fn, prepared, m, _ = measure(PoseDeviation, states, snapshot(obs), position_m=0.01)
+    assert m.value == pytest.approx([0.02, 0.001])
+    assert m.violated.tolist() == [True, False]
+    ctx = fn.context(prepared, snapshot(obs), 0)
+    assert ctx.offsets["container"].position.x == pytest.approx(0.02)
+    assert ctx.observed["container"].position.x == pytest.approx(0.32)  # world frame
+    assert (ctx.expected["container"].position.x, ctx.expected["container"].position.z) == pytest.approx(
+        (0.3, 0.15)
+    )
+
+
+def test_pose_deviation_counts_as_clear_only_below_the_release_ratio():
+    _, _, m, _ = measure(PoseDeviation, [HELD], snapshot(observed(0, container_dx=0.009)), position_m=0.01)
+    assert not m.violated[0] and not m.clear[0]
+    _, _, m, _ = measure(PoseDeviation, [HELD], snapshot(observed(0, container_dx=0.007)), position_m=0.01)
+    assert m.clear[0]
+
+
+def test_pose_deviation_orientation_tolerance():
+    obs = observed(0)
+    turned = ObservedState(
+        header=obs.header,
+        objects={**obs.objects, "target": Pose(position=obs.objects["target"].position, orientation=YAW_90)},
+        end_effectors=obs.end_effectors,
+    )
+    states = [("object_pose(?o)", {"o": "target"})]
+    _, _, m, _ = measure(PoseDeviation, states, snapshot(turned), position_m=0.01, orientation_rad=1.0)
+    assert m.violated[0]
+    _, _, m, _ = measure(PoseDeviation, states, snapshot(turned), position_m=0.01, orientation_rad=2.0)
+    assert not m.violated[0]
+
+
+def test_pose_deviation_makes_no_decision_without_data():
+    obs = ObservedState(header=header(0))
+    _, _, m, _ = measure(PoseDeviation, [HELD], snapshot(obs), position_m=0.01)
+    assert math.isnan(m.value[0]) and not m.violated[0] and not m.clear[0]
+
+
+def test_pose_deviation_refuses_a_state_it_cannot_read():
+    with pytest.raises(StateError, match=r"expected one of object_pose\(object\), in_hand\(object, hand\)"):
+        PoseDeviation.check_state(parse("velocity(?o)"))
+
+
+def test_fact_holds_or_not_on_the_observed_facts_and_the_estop():
+    states = [("observed: not estop", {}), ("observed: connected(?p, socket)", {"p": "plug"})]
+    obs = ObservedState(header=header(0), facts=[Fact("connected", ("plug", "socket"))])
+    _, _, m, _ = measure(FactMonitor, states, snapshot(obs))
+    assert m.violated.tolist() == [False, False]
+    _, _, m, _ = measure(FactMonitor, states, snapshot(ObservedState(header=header(0), estop=True)))
+    assert m.violated.tolist() == [True, True]
+
+
+def _lagging(t: int, lag: float) -> ObservedState:
+    return ObservedState(header=header(t), end_effectors={"right": Pose(position=Vec3(0.3 - lag, 0.0, 0.1))})
+
+
+def test_signal_drop_fires_when_the_lag_falls_from_its_peak():
+    exp = expected(commanded_ee={"right": Pose(position=Vec3(0.3, 0.0, 0.1))})
+    fn = SignalDrop()
+    prepared = fn.prepare([ground(parse("ee_lag(?h, x)").literals, {"h": "right"})])
+    params = {"min_peak": np.array([0.01]), "drop_fraction": np.array([0.5]), "debounce_s": np.array([0.0])}
+    memory = np.zeros(1)
+    verdicts = []
+    for lag in (0.002, 0.008, 0.015, 0.02, 0.018, 0.012, 0.004):
+        verdicts.append(
+            bool(fn.measure(prepared, snapshot(_lagging(0, lag), exp), params, memory).violated[0])
+        )
+    assert verdicts == [False, False, False, False, False, False, True]
+    assert memory[0] == pytest.approx(0.02)
+
+
+def test_signal_drop_axis_is_checked_at_load():
+    with pytest.raises(StateError, match="the axis of ee_lag is one of x, y, z, norm"):
+        SignalDrop.check_state(parse("ee_lag(?h, w)"))
+
+
+def test_learned_failure_reads_the_verdict_of_the_running_action():
+    exp = expected()
+    verdict = DetectorVerdict(
+        header=header(0), plan_id="p1", action_id="p1-a1", action_name="pour", success=0.2, failure=0.8
+    )
+    stale = DetectorVerdict(
+        header=header(0), plan_id="old", action_id="p1-a1", action_name="pour", success=0.2, failure=0.8
+    )
+    states = [("verdict", {}), ("verdict(pick)", {})]
+    _, _, m, _ = measure(
+        LearnedFailure, states, snapshot(observed(0), exp, {"p1-a1": verdict}), threshold=0.7
+    )
+    assert m.violated.tolist() == [True, False]
+    _, _, m, _ = measure(LearnedFailure, states, snapshot(observed(0), exp, {"p1-a1": stale}), threshold=0.7)
+    assert m.violated.tolist() == [False, False]
+
+
+def test_the_registry_lists_the_builtins_and_imports_a_users_function(tmp_path, monkeypatch):
+    assert {"pose_deviation", "fact", "signal_drop", "learned_failure"} <= set(monitors.names())
+    (tmp_path / "my_monitors.py").write_text(
+        textwrap.dedent(
+            """
+            from services.reactivity.monitors import MonitorFunction
+
+            class Always(MonitorFunction):
+                name = "always_broken"
+            """
+        )
+    )
+    monkeypatch.syspath_prepend(str(tmp_path))
+    assert monitors.lookup("my_monitors:Always").name == "always_broken"
+    with pytest.raises(LookupError, match="registered: fact"):
+        monitors.lookup("nope")
+    with pytest.raises(LookupError, match="cannot import"):
+        monitors.lookup("no_such_module:X")
