@@ -9,6 +9,8 @@ import msgspec
 from common.messages.base import Fact, Finite, Header, Pose, Vec3
 
 __all__ = [
+    "BodyGeom",
+    "BodyGeometry",
     "CommandResult",
     "EpisodeRequest",
     "Injection",
@@ -22,6 +24,8 @@ __all__ = [
     "ObservedState",
     "Outcome",
     "PerceptionBias",
+    "Rgba",
+    "RobotGeometry",
     "SetEStop",
     "SetNoise",
     "SetReleaseForce",
@@ -201,3 +205,49 @@ class Outcome(msgspec.Struct, frozen=True):
     elapsed_ns: int = 0
     request_id: str = ""
     final: bool = False
+
+
+Unit = Annotated[float, msgspec.Meta(ge=0, le=1)]
+
+
+class Rgba(msgspec.Struct, frozen=True, array_like=True):
+    """A colour with opacity, each channel 0..1, encoded as ``[r, g, b, a]``."""
+
+    r: Unit = 0.5
+    g: Unit = 0.5
+    b: Unit = 0.5
+    a: Unit = 1.0
+
+
+class BodyGeom(msgspec.Struct, frozen=True):
+    """One primitive of a robot body, posed in the body's frame (MuJoCo size convention, as ObjectPart).
+
+    The twin reduces a mesh to its bounding box in the mesh's own frame, so a
+    viewer needs no mesh files; ``rgba`` is the geom's colour (its material's).
+    """
+
+    shape: Literal["box", "cylinder", "sphere", "capsule"]
+    size: list[Finite]
+    pose: Pose
+    rgba: Rgba = Rgba()
+
+
+class BodyGeometry(msgspec.Struct, frozen=True):
+    """A robot body: its world ``pose`` now, and its primitives in its own frame."""
+
+    name: str
+    pose: Pose
+    geoms: list[BodyGeom] = []
+
+
+class RobotGeometry(msgspec.Struct, frozen=True):
+    """The robot's shape and where each of its bodies is, for viewers (the recorder's 3D scene).
+
+    Every body of the robot model is listed, in model order; poses are the
+    twin's ground truth (no noise, no bias, no latency). The geoms never change
+    for a model; only the poses do.
+    """
+
+    header: Header
+    robot: str
+    bodies: list[BodyGeometry] = []

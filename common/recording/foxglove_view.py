@@ -1,29 +1,25 @@
 """What Foxglove's own panels show of the traffic: frames, a 3D scene, and a log.
 
 The recorder derives these well-known messages from the wire messages it
-records, so a recording opens in Foxglove with the objects and end effectors in
-the 3D panel and the events that matter (steps, reactions, health changes) in
-the Log panel. They are stamped with the time they are logged at, the clock
-Foxglove plays back on; sim time stays in each recorded message's header.
+records, so a recording opens in Foxglove with the robot, the objects and the
+end effectors in the 3D panel (their entities: :mod:`.foxglove_scene`) and the
+events that matter (steps, reactions, health changes) in the Log panel. They
+are stamped with the time they are logged at, the clock Foxglove plays back
+on; sim time stays in each recorded message's header.
 """
 
 from __future__ import annotations
 
+from collections.abc import Mapping
 from typing import NamedTuple
 
 import msgspec
 from foxglove.messages import (
-    Color,
-    CubePrimitive,
     FrameTransform,
     FrameTransforms,
     Log,
     LogLevel,
     Quaternion,
-    SceneEntity,
-    SceneUpdate,
-    SpherePrimitive,
-    TextPrimitive,
     Timestamp,
     Vector3,
 )
@@ -45,16 +41,12 @@ __all__ = [
     "ee_frame",
     "log_line",
     "log_message",
-    "scene_of",
+    "state_frames",
     "timestamp",
     "transforms_of",
 ]
 
 WORLD_FRAME = "world"
-_OBJECT_SIZE = 0.05
-_EE_SIZE = 0.03
-_OBJECT_COLOR = Color(r=0.2, g=0.5, b=0.9, a=0.8)
-_EE_COLOR = Color(r=0.9, g=0.5, b=0.1, a=0.9)
 
 
 class LogLine(NamedTuple):
@@ -85,42 +77,15 @@ def _transform(child: str, pose: Pose, stamp: Timestamp) -> FrameTransform:
     )
 
 
-def transforms_of(state: ObservedState, log_time_ns: int) -> FrameTransforms:
-    """World-to-frame transforms of every observed object and end effector."""
+def state_frames(state: ObservedState) -> dict[str, Pose]:
+    """The world pose of every observed object's frame and every ``ee/<end effector>`` frame."""
+    return {**state.objects, **{ee_frame(name): pose for name, pose in state.end_effectors.items()}}
+
+
+def transforms_of(frames: Mapping[str, Pose], log_time_ns: int) -> FrameTransforms:
+    """World-to-frame transforms of ``frames`` (frame name to its world pose)."""
     stamp = timestamp(log_time_ns)
-    frames = [_transform(name, pose, stamp) for name, pose in state.objects.items()]
-    frames += [_transform(ee_frame(name), pose, stamp) for name, pose in state.end_effectors.items()]
-    return FrameTransforms(transforms=frames)
-
-
-def _label(text: str) -> TextPrimitive:
-    return TextPrimitive(billboard=True, font_size=14.0, scale_invariant=True, text=text)
-
-
-def _cube(name: str, stamp: Timestamp) -> SceneEntity:
-    """An object's marker, locked to its frame so it follows the transforms with no new update."""
-    size = Vector3(x=_OBJECT_SIZE, y=_OBJECT_SIZE, z=_OBJECT_SIZE)
-    cube = CubePrimitive(size=size, color=_OBJECT_COLOR)
-    return SceneEntity(
-        timestamp=stamp, frame_id=name, id=name, frame_locked=True, cubes=[cube], texts=[_label(name)]
-    )
-
-
-def _sphere(frame: str, stamp: Timestamp) -> SceneEntity:
-    """An end effector's marker, locked to its frame like an object's."""
-    size = Vector3(x=_EE_SIZE, y=_EE_SIZE, z=_EE_SIZE)
-    sphere = SpherePrimitive(size=size, color=_EE_COLOR)
-    return SceneEntity(
-        timestamp=stamp, frame_id=frame, id=frame, frame_locked=True, spheres=[sphere], texts=[_label(frame)]
-    )
-
-
-def scene_of(state: ObservedState, log_time_ns: int) -> SceneUpdate:
-    """One marker per object (cube) and end effector (sphere), each locked to its frame."""
-    stamp = timestamp(log_time_ns)
-    entities = [_cube(name, stamp) for name in state.objects]
-    entities += [_sphere(ee_frame(name), stamp) for name in state.end_effectors]
-    return SceneUpdate(entities=entities)
+    return FrameTransforms(transforms=[_transform(name, pose, stamp) for name, pose in frames.items()])
 
 
 def _step(msg: StepEvent) -> LogLine:

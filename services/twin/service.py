@@ -7,6 +7,12 @@ boundary (which keeps lockstep runs repeatable). Each period the loop applies
 what arrived, publishes the observed state stamped with sim time, waits (for the
 clocked services' tick-acks in lockstep, for the wall clock when free-running)
 and steps the physics.
+
+Sensor latency is a delay line of whole control periods: each period's
+observation goes in, and the one published is the observation made
+``latency_s`` earlier, stamped with the sim time it was made at (until the line
+has filled, the oldest there is: the episode's first). In lockstep the twin
+then waits for the tick-acks of that stamp, the one the services saw.
 """
 
 from __future__ import annotations
@@ -14,6 +20,7 @@ from __future__ import annotations
 import logging
 import queue
 import threading
+from collections import deque
 from collections.abc import Callable
 from typing import Annotated, Literal
 
@@ -37,6 +44,7 @@ from common.runtime import Service, State
 from common.topics import (
     COMMAND_RESULT,
     EPISODE,
+    GEOMETRY,
     GRIPPER_COMMAND,
     INJECTION,
     INJECTION_RESULT,
@@ -62,6 +70,9 @@ class TwinConfig(ServiceConfig, kw_only=True, forbid_unknown_fields=True):
 
     ``observe_hz`` is the control period's rate; it must divide the physics
     rate. In ``lockstep`` the services in ``clocked`` must ack every tick.
+    ``latency_s`` delays the observed state by that much sim time (rounded to
+    whole control periods); ``geometry_hz`` is how often (sim time) the robot's
+    geometry goes out for viewers, 0 for never.
     """
 
     scene: str = "pour"
@@ -72,6 +83,8 @@ class TwinConfig(ServiceConfig, kw_only=True, forbid_unknown_fields=True):
     real_time_factor: Annotated[float, msgspec.Meta(gt=0, le=1000)] = 1.0
     clocked: list[str] = msgspec.field(default_factory=lambda: ["executor", "reactivity"])
     world_period_s: Annotated[float, msgspec.Meta(gt=0)] = 1.0
+    geometry_hz: Annotated[float, msgspec.Meta(ge=0, le=500)] = 5.0
+    latency_s: Annotated[float, msgspec.Meta(ge=0, le=10)] = 0.0
     noise: bool = True
     freeze_on_estop: bool = False
     wait_warn_s: Annotated[float, msgspec.Meta(gt=0)] = 5.0
@@ -91,12 +104,17 @@ class TwinService(Service[TwinConfig]):
         self._steps = self._steps_per_period(cfg.observe_hz)
         self._inbox: queue.SimpleQueue[Callable[[], None]] = queue.SimpleQueue()
         self._waiting_on: list[str] = []
-        self._next_world_ns = 0
+        self._next_world_ns = self._next_geometry_ns = 0
+        self._geometry_period_ns = round(1e9 / cfg.geometry_hz) if cfg.geometry_hz > 0 else 0
+        delay = round(cfg.latency_s * cfg.observe_hz)
+        self._delay: deque[ObservedState] = deque(maxlen=delay + 1)
+        if delay:
+            log.info("observed state delayed by %d control periods (%g s)", delay, delay / cfg.observe_hz)
         self.lockstep = Lockstep(cfg.clocked) if cfg.clock == "lockstep" else None
         self._pacer = Pacer(cfg.real_time_factor)
         pub = self.bus.publisher
         self._observed = pub(OBSERVED)
-        self._world, self._outcome = pub(WORLD), pub(OUTCOME)
+        self._world, self._outcome, self._geometry = pub(WORLD), pub(OUTCOME), pub(GEOMETRY)
         self._injection_result, self._command_result = pub(INJECTION_RESULT), pub(COMMAND_RESULT)
         queued = self._queued
         self.bus.subscribe(JOINT_COMMAND, queued(self._on_joint_command))
@@ -119,9 +137,10 @@ class TwinService(Service[TwinConfig]):
         self._pacer.restart(self.sim.time_ns)
         while not stop.is_set():
             self._drain()
-            observed = self.sim.observe(self._observed.header(self.sim.time_ns))
+            observed = self._delayed_observation()
             self._observed.publish(observed)
             self._publish_world_if_due()
+            self._publish_geometry_if_due()
             if self.lockstep is not None and not self._wait_for_acks(observed, stop):
                 return
             self._drain()
@@ -147,6 +166,16 @@ class TwinService(Service[TwinConfig]):
             self._observed.publish(observed)
         self._waiting_on = []
         return True
+
+    def _delayed_observation(self) -> ObservedState:
+        """Observe now into the delay line; what it gives back (``latency_s`` old) is what is published."""
+        self._delay.append(self.sim.observe(self._observed.header(self.sim.time_ns)))
+        return self._delay[0]
+
+    def _publish_geometry_if_due(self) -> None:
+        if self._geometry_period_ns and self.sim.time_ns >= self._next_geometry_ns:
+            self._geometry.publish(self.sim.robot_geometry(self._geometry.header(self.sim.time_ns)))
+            self._next_geometry_ns = self.sim.time_ns + self._geometry_period_ns
 
     def _publish_world_if_due(self, force: bool = False) -> None:
         if force or self.sim.time_ns >= self._next_world_ns:
@@ -218,7 +247,8 @@ class TwinService(Service[TwinConfig]):
         if self.lockstep is not None:
             self.lockstep.restart()
         self._pacer.restart(self.sim.time_ns)
-        self._next_world_ns = 0
+        self._delay.clear()
+        self._next_world_ns = self._next_geometry_ns = 0
         self._publish_world_if_due(force=True)
 
     def _publish_outcome(self, request_id: str, *, final: bool) -> None:

@@ -34,6 +34,7 @@ from common.messages import (
     PerceptionBias,
     Pose,
     Quat,
+    RobotGeometry,
     SetEStop,
     SetNoise,
     SetReleaseForce,
@@ -45,6 +46,7 @@ from common.robot.transforms import pose_from_arrays
 from services.twin.commands import check_gripper, check_limits, check_trajectory
 from services.twin.errors import CommandError, InjectionError
 from services.twin.facts import ContactFacts
+from services.twin.geometry import RobotBodies
 from services.twin.injection import Biases, ObjectMover, checked_pose, in_hand_pose
 from services.twin.noise import Noise
 from services.twin.release import PlugRelease
@@ -127,6 +129,7 @@ class Sim:
         self._ee_sites = {side: self.model.site(arm.ee_site).id for side, arm in self.robot.arms.items()}
         self._object_ids = np.array([self.model.body(n).id for n in self.scene.movable], dtype=int)
         self._facts = ContactFacts(scene)
+        self._robot_bodies = RobotBodies(self.model, (*scene.objects, *scene.granules))
         self._start()
 
     def _qpos_of(self, joint: str) -> int:
@@ -349,6 +352,10 @@ class Sim:
         return WorldDescription(
             header=header, scene=self.scene.name, seed=self.scene.seed, robot=self.robot.name, objects=objects
         )
+
+    def robot_geometry(self, header: Header) -> RobotGeometry:
+        """Every robot body's true world pose and its primitives, for viewers (see :mod:`.geometry`)."""
+        return self._robot_bodies.geometry(self.data, header, self.robot.name)
 
     def outcome(self, header: Header, *, final: bool = False) -> Outcome:
         """What the episode achieved so far, measured physically, with the scene's success criterion."""
