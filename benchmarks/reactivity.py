@@ -27,6 +27,7 @@ import sys
 import tempfile
 import threading
 import time
+from abc import ABC, abstractmethod
 from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
@@ -127,7 +128,7 @@ class _Now:
     exp: ExpectedState
 
 
-class _Check(py_trees.behaviour.Behaviour):
+class _Check(py_trees.behaviour.Behaviour, ABC):
     """A debounced condition leaf: FAILURE once its assumption has been broken for the debounce."""
 
     def __init__(self, name: str, now: _Now) -> None:
@@ -135,8 +136,9 @@ class _Check(py_trees.behaviour.Behaviour):
         self.now = now
         self.since = -1
 
+    @abstractmethod
     def broken(self) -> bool:
-        raise NotImplementedError
+        """Whether the checked assumption is violated on the current sample; each leaf says how."""
 
     def update(self) -> py_trees.common.Status:
         t = self.now.obs.header.stamp_ns

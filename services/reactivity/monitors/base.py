@@ -11,6 +11,7 @@ re-arming are the bank's job, the same for every function.
 from __future__ import annotations
 
 import math
+from abc import ABC, abstractmethod
 from typing import Any, ClassVar, NamedTuple
 
 import numpy as np
@@ -62,7 +63,7 @@ class Context(NamedTuple):
 DEBOUNCE = Param(0.0, "seconds (sim time) the assumption must stay broken before the monitor triggers", 0, 60)
 
 
-class MonitorFunction:
+class MonitorFunction(ABC):
     """Base of every monitoring function; subclasses are registered by ``name``.
 
     Subclasses set ``params`` (``debounce_s`` is added for all), check the
@@ -83,15 +84,17 @@ class MonitorFunction:
     @classmethod
     def check_state(cls, state: Condition) -> None:
         """Raise :class:`StateError` if this function cannot read ``state``."""
+        return None  # a function reads any state unless it says otherwise
 
     def prepare(self, states: list[tuple[Literal, ...]]) -> Any:
         """Precompute what ``measure`` needs for these instances' grounded states (in order)."""
         return states
 
+    @abstractmethod
     def measure(
         self, prepared: Any, snap: Snapshot, params: dict[str, np.ndarray], memory: np.ndarray
     ) -> Measure:
-        raise NotImplementedError
+        """Evaluate every instance on ``snap`` at once (one row per instance, in ``prepare``'s order)."""
 
     def context(self, prepared: Any, snap: Snapshot, row: int) -> Context:
         """Why instance ``row`` triggered, for the reaction request."""
