@@ -1,0 +1,332 @@
+"""The planner's collision world: the robot's own geoms and the observed objects, checked by Coal.
+
+Everything lives in one Pinocchio ``GeometryModel`` (a copy of the robot's, from
+:class:`~common.robot.Kinematics`), so one ``computeCollisions`` call poses and
+checks it all. Objects of a :class:`~common.messages.WorldDescription` become
+Coal primitives (a compound object one per part) fixed to the universe; an
+attached object is re-parented to the hand's joint and moves with it.
+
+Which pairs count is a policy on *owners* (an arm link, or an object), applied
+by activating or deactivating Pinocchio's collision pairs:
+
+- robot vs robot: links of different arms, and non-adjacent links of one arm,
+  except the hand's own parts (jaws close on each other by design) and pairs
+  already touching at the home pose (meshes that overlap at a joint);
+- robot vs object: always, except the holding hand vs its held object, and a hand
+  vs an object it was :meth:`SceneModel.allow`-ed to touch (the grasp);
+- object vs object: only when one of them is held (a resting object touches its
+  support; only held objects move), except allowed pairs (a held cup still on
+  the table while it is lifted).
+
+Configurations are Pinocchio ``q`` vectors (``kin.model.nq``,), see
+:meth:`SceneModel.q_full`. Not thread-safe: one instance per thread.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from typing import NamedTuple
+
+import coal
+import numpy as np
+import pinocchio as pin
+
+from common.messages import ObjectDescription, ObjectPart, Pose, WorldDescription
+from common.robot import Kinematics
+from common.robot.transforms import IDENTITY, pose_to_matrix
+from services.planner.errors import GeometryError, UnknownBodyError
+
+__all__ = ["Contact", "SceneModel", "coal_shape"]
+
+_HAND_LINKS = ("ee_base_link", "ee_inner_finger", "ee_outer_finger")
+
+
+class Contact(NamedTuple):
+    """Two named owners (a robot link or an object) and how far apart they are (m; <= 0 touching)."""
+
+    a: str
+    b: str
+    distance_m: float
+
+    def __str__(self) -> str:
+        return f"{self.a} <-> {self.b} ({self.distance_m * 1000:.1f} mm)"
+
+
+class _Owner(NamedTuple):
+    """Who a geometry belongs to: an arm link (``arm`` set) or an object (``arm`` empty)."""
+
+    name: str
+    arm: str = ""
+    hand: bool = False
+
+
+def coal_shape(shape: str, size: list[float]) -> coal.CollisionGeometry:
+    """A Coal primitive from MuJoCo's size convention (half extents, radius + half length).
+
+    A ``mesh`` object is described by its bounding half extents, so it becomes that box.
+    """
+    try:
+        match shape:
+            case "box" | "mesh":
+                return coal.Box(*(2.0 * np.asarray(size[:3], dtype=float)))
+            case "sphere":
+                return coal.Sphere(size[0])
+            case "cylinder":
+                return coal.Cylinder(size[0], 2.0 * size[1])
+            case "capsule":
+                return coal.Capsule(size[0], 2.0 * size[1])
+    except IndexError:
+        raise GeometryError(f"a {shape} needs more size values than {size}") from None
+    raise GeometryError(f"shape {shape!r} has no collision primitive; shapes: box, sphere, cylinder, capsule")
+
+
+class SceneModel:
+    """Robot (both arms) and scene objects as one collision world; counts the checks it makes."""
+
+    def __init__(
+        self, kin: Kinematics, world: WorldDescription | None = None, *, margin_m: float = 0.0
+    ) -> None:
+        self.kin = kin
+        self.model = kin.model
+        self.data = kin.model.createData()
+        self.geometry = kin.geometry.copy()
+        self.margin_m = margin_m
+        self.checks = 0
+        self._owners = [self._robot_owner(g) for g in self.geometry.geometryObjects]
+        self._objects: dict[str, list[int]] = {}
+        self._locals: dict[str, list[pin.SE3]] = {}
+        self._attached: dict[str, str] = {}
+        self._allowed: set[frozenset[str]] = set()
+        self._base_inv = pin.SE3(pose_to_matrix(kin.base)).inverse()
+        self._self_pairs = self._robot_pairs()
+        for obj in world.objects if world is not None else ():
+            self._add_object(obj)
+        self._rebuild()
+
+    # -- configuration ---------------------------------------------------------------------------
+
+    def q_full(self, joints: Mapping[str, float] | None = None) -> np.ndarray:
+        """Pinocchio ``q`` from joint values by name; joints not named take the home pose."""
+        return self.kin.q_vector(joints or {})
+
+    @property
+    def objects(self) -> tuple[str, ...]:
+        return tuple(self._objects)
+
+    @property
+    def attached(self) -> dict[str, str]:
+        """Held objects and the arm holding each."""
+        return dict(self._attached)
+
+    # -- queries ---------------------------------------------------------------------------------
+
+    def in_collision(self, q: np.ndarray) -> bool:
+        """Whether any active pair touches (within ``margin_m``) at configuration ``q``."""
+        self.checks += 1
+        return bool(pin.computeCollisions(self.model, self.data, self._broadphase, q, True))
+
+    def collisions(self, q: np.ndarray) -> list[Contact]:
+        """Every active pair of owners in contact at ``q``, deepest first (signed distance, m)."""
+        self.checks += 1
+        pin.computeCollisions(self.model, self.data, self.geometry, self.gdata, q, False)
+        deepest: dict[tuple[str, str], float] = {}
+        for k, pair in enumerate(self.geometry.collisionPairs):
+            if not self.gdata.activeCollisionPairs[k] or not self.gdata.collisionResults[k].isCollision():
+                continue
+            names = self._pair_names(pair.first, pair.second)
+            distance = min(pin.computeDistance(self.geometry, self.gdata, k).min_distance, 0.0)
+            deepest[names] = min(deepest.get(names, np.inf), distance)
+        return sorted((Contact(a, b, d) for (a, b), d in deepest.items()), key=lambda c: c.distance_m)
+
+    def nearest(self, q: np.ndarray, count: int = 1) -> list[Contact]:
+        """The ``count`` closest active pairs of owners at ``q`` (for messages: what was nearly hit)."""
+        pin.computeDistances(self.model, self.data, self.geometry, self.gdata, q)
+        closest: dict[tuple[str, str], float] = {}
+        for k, pair in enumerate(self.geometry.collisionPairs):
+            if not self.gdata.activeCollisionPairs[k]:
+                continue
+            names = self._pair_names(pair.first, pair.second)
+            closest[names] = min(closest.get(names, np.inf), self.gdata.distanceResults[k].min_distance)
+        ranked = sorted((Contact(a, b, d) for (a, b), d in closest.items()), key=lambda c: c.distance_m)
+        return ranked[:count]
+
+    def describe(self, q: np.ndarray) -> str:
+        """What ``q`` collides with, or how close it came: for an error message."""
+        hits = self.collisions(q)
+        if hits:
+            return "; ".join(str(c) for c in hits[:3])
+        return "free; nearest " + "; ".join(str(c) for c in self.nearest(q))
+
+    # -- changes ---------------------------------------------------------------------------------
+
+    def set_pose(self, name: str, pose: Pose) -> None:
+        """Move free object ``name`` to world ``pose`` (a held object follows its hand instead)."""
+        if self._require(name) in self._attached:
+            raise GeometryError(f"object {name!r} is held by {self._attached[name]!r}; detach it to move it")
+        for gid, local in zip(self._objects[name], self._locals[name], strict=True):
+            self.geometry.geometryObjects[gid].placement = self._world_to_root(pose) * local
+
+    def attach(self, name: str, arm: str, q: np.ndarray, in_hand: Pose | None = None) -> None:
+        """Make ``arm``'s hand hold object ``name``: from now on it moves with the hand.
+
+        ``in_hand`` is the object's pose in the arm's grasp-site frame; None keeps
+        the object where it is now relative to the hand at configuration ``q``.
+        """
+        self._require(name)
+        joint, site = self._hand_joint(arm)
+        pin.framesForwardKinematics(self.model, self.data, q)
+        to_joint = self.data.oMi[joint].inverse()
+        if in_hand is not None:
+            site_world = self.data.oMi[joint] * self.model.frames[site].placement
+            object_root = site_world * pin.SE3(pose_to_matrix(in_hand))
+        for gid, local in zip(self._objects[name], self._locals[name], strict=True):
+            geom = self.geometry.geometryObjects[gid]
+            root = (
+                self.data.oMi[geom.parentJoint] * geom.placement if in_hand is None else object_root * local
+            )
+            geom.parentJoint, geom.parentFrame = joint, site
+            geom.placement = to_joint * root
+        self._attached[name] = arm
+        self._refresh_pairs()
+
+    def detach(self, name: str, q: np.ndarray) -> None:
+        """Let go of ``name``: it stays where the hand holds it at configuration ``q``."""
+        if self._attached.pop(self._require(name), None) is None:
+            raise GeometryError(f"object {name!r} is not held; held: {sorted(self._attached)}")
+        pin.framesForwardKinematics(self.model, self.data, q)
+        for gid in self._objects[name]:
+            geom = self.geometry.geometryObjects[gid]
+            geom.placement = self.data.oMi[geom.parentJoint] * geom.placement
+            geom.parentJoint, geom.parentFrame = 0, 0
+        self._refresh_pairs()
+
+    def allow(self, a: str, b: str) -> None:
+        """Let ``a`` touch ``b``: two objects, or an object and an arm's hand (``"left"`` / ``"right"``)."""
+        self._allowed.add(frozenset((self._owner_name(a), self._owner_name(b))))
+        self._refresh_pairs()
+
+    def forbid(self, a: str, b: str) -> None:
+        """Undo :meth:`allow`."""
+        self._allowed.discard(frozenset((self._owner_name(a), self._owner_name(b))))
+        self._refresh_pairs()
+
+    # -- building --------------------------------------------------------------------------------
+
+    def _robot_owner(self, geom: pin.GeometryObject) -> _Owner:
+        link = self.model.frames[geom.parentFrame].name
+        for side, arm in self.kin.description.arms.items():
+            if link in arm.bodies:
+                return _Owner(link, side, link.endswith(tuple(f"{side}_{h}" for h in _HAND_LINKS)))
+        raise GeometryError(f"robot geometry {geom.name!r} is on {link!r}, which belongs to no arm")
+
+    def _robot_pairs(self) -> list[tuple[int, int]]:
+        """Self-collision pairs: candidates by the rules above, minus those touching at home."""
+        candidates = [
+            (i, j)
+            for i in range(len(self._owners))
+            for j in range(i + 1, len(self._owners))
+            if self._self_candidate(i, j)
+        ]
+        probe = self.geometry.copy()
+        probe.removeAllCollisionPairs()
+        for i, j in candidates:
+            probe.addCollisionPair(pin.CollisionPair(i, j))
+        data = probe.createData()
+        pin.computeCollisions(self.model, self.data, probe, data, self.q_full(), False)
+        return [pair for k, pair in enumerate(candidates) if not data.collisionResults[k].isCollision()]
+
+    def _self_candidate(self, i: int, j: int) -> bool:
+        a, b = self._owners[i], self._owners[j]
+        gi, gj = self.geometry.geometryObjects[i], self.geometry.geometryObjects[j]
+        if a.arm != b.arm:
+            return True
+        if a.hand and b.hand:
+            return False
+        ji, jj = gi.parentJoint, gj.parentJoint
+        return ji != jj and self.model.parents[ji] != jj and self.model.parents[jj] != ji
+
+    def _add_object(self, obj: ObjectDescription) -> None:
+        if obj.name in self._objects or obj.name in self.kin.description.arms:
+            raise GeometryError(f"object name {obj.name!r} is used twice (or is an arm's name)")
+        parts = obj.parts if obj.shape == "compound" else [ObjectPart(obj.shape, obj.size, IDENTITY)]
+        if not parts:
+            raise GeometryError(f"compound object {obj.name!r} lists no parts")
+        root = self._world_to_root(obj.pose)
+        ids, locals_ = [], []
+        for k, part in enumerate(parts):
+            local = pin.SE3(pose_to_matrix(part.pose))
+            geom = pin.GeometryObject(
+                f"{obj.name}[{k}]", 0, 0, root * local, coal_shape(part.shape, part.size)
+            )
+            ids.append(self.geometry.addGeometryObject(geom))
+            locals_.append(local)
+            self._owners.append(_Owner(obj.name))
+        self._objects[obj.name] = ids
+        self._locals[obj.name] = locals_
+
+    def _rebuild(self) -> None:
+        """Declare every pair that can ever matter; the policy then switches them on and off."""
+        self.geometry.removeAllCollisionPairs()
+        for i, j in self._self_pairs:
+            self.geometry.addCollisionPair(pin.CollisionPair(i, j))
+        robot = range(len(self.kin.geometry.geometryObjects))
+        object_ids = [gid for ids in self._objects.values() for gid in ids]
+        for i in robot:
+            for j in object_ids:
+                self.geometry.addCollisionPair(pin.CollisionPair(i, j))
+        for x, ids in enumerate(self._objects.values()):
+            for other in list(self._objects.values())[x + 1 :]:
+                for i in ids:
+                    for j in other:
+                        self.geometry.addCollisionPair(pin.CollisionPair(i, j))
+        self.gdata = self.geometry.createData()
+        self.gdata.setSecurityMargins(
+            self.geometry, np.full((self.geometry.ngeoms, self.geometry.ngeoms), self.margin_m)
+        )
+        self._refresh_pairs()
+
+    def _refresh_pairs(self) -> None:
+        """Apply the pair policy, and rebuild the broad phase (AABB tree) over the geometry as it now is."""
+        for k, pair in enumerate(self.geometry.collisionPairs):
+            if self._active(self._owners[pair.first], self._owners[pair.second]):
+                self.gdata.activateCollisionPair(k)
+            else:
+                self.gdata.deactivateCollisionPair(k)
+        self._broadphase = pin.BroadPhaseManager_DynamicAABBTreeCollisionManager(
+            self.model, self.geometry, self.gdata
+        )
+
+    def _active(self, a: _Owner, b: _Owner) -> bool:
+        if a.arm and b.arm:
+            return True
+        if a.arm or b.arm:
+            link, obj = (a, b) if a.arm else (b, a)
+            touching = (
+                self._attached.get(obj.name) == link.arm or frozenset((obj.name, link.arm)) in self._allowed
+            )
+            return not (link.hand and touching)
+        held = {self._attached.get(a.name), self._attached.get(b.name)} - {None}
+        return bool(held) and frozenset((a.name, b.name)) not in self._allowed
+
+    # -- helpers ---------------------------------------------------------------------------------
+
+    def _pair_names(self, i: int, j: int) -> tuple[str, str]:
+        return self._owners[i].name, self._owners[j].name
+
+    def _world_to_root(self, pose: Pose) -> pin.SE3:
+        return self._base_inv * pin.SE3(pose_to_matrix(pose))
+
+    def _hand_joint(self, arm: str) -> tuple[int, int]:
+        site = self.kin.description.arm(arm).ee_site
+        frame = self.model.getFrameId(site)
+        return self.model.frames[frame].parentJoint, frame
+
+    def _require(self, name: str) -> str:
+        if name not in self._objects:
+            raise UnknownBodyError(
+                f"no object {name!r} in the collision scene; objects: {sorted(self._objects)}"
+            )
+        return name
+
+    def _owner_name(self, name: str) -> str:
+        return name if name in self.kin.description.arms else self._require(name)

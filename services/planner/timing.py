@@ -1,0 +1,216 @@
+"""Time-parameterise a joint path within per-joint velocity and acceleration limits.
+
+The trajectory passes through every waypoint, at rest at both ends, and
+carries a velocity at each point, so whoever follows it (the twin's
+:mod:`~services.twin.trajectory`) runs a cubic Hermite curve between points.
+The limits are met on that curve, not only at the points: between two points
+a Hermite cubic's velocity is a quadratic and its acceleration a line, so both
+maxima are exact (:func:`segment_extremes`).
+
+Scheme (iterative, like MoveIt's parabolic time parameterisation): each segment
+starts as short as the velocity limit allows; the velocity at an inner
+waypoint is, per joint, the harmonic mean of the slopes on both sides (zero
+where the joint turns back, which keeps the curve from overshooting); every
+segment whose curve breaks a limit is stretched by how far it breaks it; repeat
+until none does. Stretching a segment only lowers the velocities beside it, so
+this converges.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import NamedTuple
+
+import numpy as np
+
+from common.messages import JointTrajectory, TrajectoryPoint
+from services.planner.errors import TimingError
+from services.planner.scene_model import Contact, SceneModel
+
+__all__ = [
+    "DEFAULT_LIMITS",
+    "Limits",
+    "TrajectoryCheck",
+    "check_trajectory",
+    "hermite",
+    "segment_extremes",
+    "time_parameterise",
+]
+
+_MAX_ROUNDS = 500
+_SAFETY = 0.98
+"""Plan to this fraction of the limits, so rounding times to whole nanoseconds cannot break them."""
+
+
+@dataclass(frozen=True)
+class Limits:
+    """Per-joint velocity (rad/s) and acceleration (rad/s²) limits, in the path's joint order."""
+
+    velocity: tuple[float, ...]
+    acceleration: tuple[float, ...]
+
+    def __post_init__(self) -> None:
+        v, a = np.asarray(self.velocity, dtype=float), np.asarray(self.acceleration, dtype=float)
+        if v.shape != a.shape or v.ndim != 1 or not (np.all(v > 0) and np.all(a > 0)):
+            raise TimingError(f"limits need positive values, one per joint: velocity {v}, acceleration {a}")
+
+    @classmethod
+    def uniform(cls, joints: int, velocity: float, acceleration: float) -> Limits:
+        return cls((velocity,) * joints, (acceleration,) * joints)
+
+
+DEFAULT_LIMITS = Limits(velocity=(1.0,) * 4 + (1.5,) * 3, acceleration=(2.0,) * 4 + (3.0,) * 3)
+"""OpenArm arm joints 1-4 and 5-7: moderate, as the wrist servos lag in fast moves (ARCHITECTURE §8)."""
+
+
+def time_parameterise(
+    joint_names: Sequence[str], waypoints: np.ndarray, limits: Limits = DEFAULT_LIMITS
+) -> JointTrajectory:
+    """A :class:`JointTrajectory` through ``waypoints`` ``(n, j)``, at rest at both ends, within limits."""
+    path = _distinct(np.asarray(waypoints, dtype=float), len(joint_names), len(limits.velocity))
+    if len(path) == 1:
+        return JointTrajectory(
+            list(joint_names), [TrajectoryPoint(0, path[0].tolist(), [0.0] * len(path[0]))]
+        )
+    vmax, amax = _SAFETY * np.asarray(limits.velocity), _SAFETY * np.asarray(limits.acceleration)
+    delta = np.diff(path, axis=0)
+    durations = np.max(np.abs(delta) / vmax, axis=1)
+    for _ in range(_MAX_ROUNDS):
+        velocities = _waypoint_velocities(delta, durations)
+        peak_v, peak_a = segment_extremes(path, velocities, durations)
+        stretch = np.maximum(np.max(peak_v / vmax, axis=1), np.sqrt(np.max(peak_a / amax, axis=1)))
+        if np.all(stretch <= 1.0):
+            return _trajectory(joint_names, path, velocities, durations)
+        durations = np.where(stretch > 1.0, durations * np.maximum(stretch, 1.01), durations)
+    raise TimingError(f"time parameterisation did not converge in {_MAX_ROUNDS} rounds ({len(path)} points)")
+
+
+def _distinct(path: np.ndarray, joints: int, limited: int) -> np.ndarray:
+    """The path without repeated points; checks its shape against the joint names and limits."""
+    if path.ndim != 2 or path.shape[1] != joints or joints != limited or len(path) == 0:
+        raise TimingError(
+            f"a path of shape {path.shape} does not fit {joints} joint names and {limited} joint limits"
+        )
+    if not np.all(np.isfinite(path)):
+        raise TimingError("the path holds non-finite joint values")
+    keep = np.concatenate([[True], np.abs(np.diff(path, axis=0)).max(axis=1) > 1e-9])
+    return path[keep]
+
+
+def _waypoint_velocities(delta: np.ndarray, durations: np.ndarray) -> np.ndarray:
+    """Velocities ``(n, j)``: zero at the ends and where a joint turns, else the slopes' harmonic mean."""
+    slopes = delta / durations[:, None]
+    before, after = slopes[:-1], slopes[1:]
+    same_way = before * after > 0
+    harmonic = np.where(same_way, 2.0 * before * after / np.where(same_way, before + after, 1.0), 0.0)
+    zeros = np.zeros((1, delta.shape[1]))
+    return np.concatenate([zeros, harmonic, zeros])
+
+
+def segment_extremes(
+    positions: np.ndarray, velocities: np.ndarray, durations: np.ndarray
+) -> tuple[np.ndarray, np.ndarray]:
+    """Peak |velocity| and |acceleration| ``(n-1, j)`` of each cubic Hermite segment, exactly."""
+    p0, p1, v0, v1 = positions[:-1], positions[1:], velocities[:-1], velocities[1:]
+    t = durations[:, None]
+    # d/ds of the cubic in s = tau / T: a s^2 + b s + c; the velocity is that over T.
+    a = 6 * (p0 - p1) + 3 * t * (v0 + v1)
+    b = 6 * (p1 - p0) - t * (4 * v0 + 2 * v1)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        vertex = np.clip(np.where(np.abs(a) > 1e-12, -b / (2 * a), 0.0), 0.0, 1.0)
+    inner = (a * vertex**2 + b * vertex) / t + v0
+    peak_v = np.maximum.reduce([np.abs(v0), np.abs(v1), np.abs(inner)])
+    start_a, end_a = b / t**2, (2 * a + b) / t**2
+    return peak_v, np.maximum(np.abs(start_a), np.abs(end_a))
+
+
+def _trajectory(
+    names: Sequence[str], path: np.ndarray, velocities: np.ndarray, durations: np.ndarray
+) -> JointTrajectory:
+    stamps = [0]
+    for t in np.cumsum(durations):
+        stamps.append(max(round(t * 1e9), stamps[-1] + 1))
+    points = [
+        TrajectoryPoint(int(t), p.tolist(), v.tolist())
+        for t, p, v in zip(stamps, path, velocities, strict=True)
+    ]
+    return JointTrajectory(list(names), points)
+
+
+def hermite(trajectory: JointTrajectory, t_s: np.ndarray) -> np.ndarray:
+    """Positions ``(len(t_s), j)`` the follower commands at times ``t_s`` (s from the start)."""
+    times = np.array([p.t_ns for p in trajectory.points]) * 1e-9
+    positions = np.array([p.positions for p in trajectory.points])
+    velocities = np.array([p.velocities or [0.0] * len(p.positions) for p in trajectory.points])
+    t_s = np.clip(np.asarray(t_s, dtype=float), times[0], times[-1])
+    k = np.clip(np.searchsorted(times, t_s, side="right") - 1, 0, len(times) - 2)
+    span = (times[k + 1] - times[k])[:, None]
+    s = (t_s - times[k])[:, None] / span
+    s2, s3 = s * s, s * s * s
+    return (
+        (2 * s3 - 3 * s2 + 1) * positions[k]
+        + (s3 - 2 * s2 + s) * span * velocities[k]
+        + (-2 * s3 + 3 * s2) * positions[k + 1]
+        + (s3 - s2) * span * velocities[k + 1]
+    )
+
+
+class TrajectoryCheck(NamedTuple):
+    """How a trajectory uses its limits (1.0 = at the limit) and the first collision found, if any."""
+
+    velocity_ratio: float
+    acceleration_ratio: float
+    duration_s: float
+    samples: int
+    collision: Contact | None
+
+    @property
+    def ok(self) -> bool:
+        return self.velocity_ratio <= 1.0 and self.acceleration_ratio <= 1.0 and self.collision is None
+
+
+def check_trajectory(
+    trajectory: JointTrajectory,
+    limits: Limits = DEFAULT_LIMITS,
+    scene: SceneModel | None = None,
+    q_base: np.ndarray | None = None,
+    *,
+    step_rad: float = 0.01,
+) -> TrajectoryCheck:
+    """Limits on the followed curve, and (with ``scene``) a collision check every ``step_rad`` along it.
+
+    ``q_base`` gives the joints the trajectory does not name (default: home).
+    """
+    points = trajectory.points
+    positions = np.array([p.positions for p in points])
+    velocities = np.array([p.velocities or [0.0] * len(p.positions) for p in points])
+    duration = points[-1].t_ns * 1e-9
+    if len(points) < 2:
+        return TrajectoryCheck(0.0, 0.0, 0.0, 0, _collision(trajectory, positions, scene, q_base))
+    durations = np.diff([p.t_ns for p in points]) * 1e-9
+    peak_v, peak_a = segment_extremes(positions, velocities, durations)
+    count = int(np.ceil(np.abs(np.diff(positions, axis=0)).max(axis=1).sum() / step_rad)) * 2 + len(points)
+    samples = hermite(trajectory, np.linspace(0.0, duration, count))
+    return TrajectoryCheck(
+        float(np.max(peak_v / np.asarray(limits.velocity))),
+        float(np.max(peak_a / np.asarray(limits.acceleration))),
+        duration,
+        len(samples),
+        _collision(trajectory, samples, scene, q_base),
+    )
+
+
+def _collision(
+    trajectory: JointTrajectory, samples: np.ndarray, scene: SceneModel | None, q_base: np.ndarray | None
+) -> Contact | None:
+    if scene is None:
+        return None
+    model = scene.model
+    index = [model.idx_qs[model.getJointId(name)] for name in trajectory.joint_names]
+    q = scene.q_full() if q_base is None else np.array(q_base, dtype=float)
+    for sample in samples:
+        q[index] = sample
+        if scene.in_collision(q):
+            return scene.collisions(q)[0]
+    return None
