@@ -117,3 +117,20 @@ class IkFailedError(GeometryError):
 
 class TimingError(GeometryError):
     """A path cannot be time-parameterised: bad limits, or a path of the wrong shape."""
+
+
+# -- hybrid planner (symbolic plan grounded by the templates) -------------------------------------
+
+__all__ += ["GroundingError"]
+
+
+class GroundingError(PlannerError):
+    """A symbolic plan's action could not be grounded: one of its steps has no valid motion.
+
+    ``action`` names the ground action (``pick(right, bottle, table)``), ``step``
+    the step id (``a0.approach``), ``cause`` the :class:`GeometryError` that step met.
+    """
+
+    def __init__(self, action: str, step: str, cause: GeometryError) -> None:
+        super().__init__(f"cannot ground {action} at step {step}: {cause}")
+        self.action, self.step, self.cause = action, step, cause

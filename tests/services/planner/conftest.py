@@ -1,17 +1,35 @@
-"""Fixtures for the planner's tests: the robot's kinematics, the task layer, noise-free scene starts."""
+"""Fixtures for the planner's tests: the robot's kinematics, the task layer, noise-free scene starts,
+the hybrid planner and its plan for each scene's start."""
 
 from __future__ import annotations
 
 from collections.abc import Callable
+from typing import NamedTuple
 
 import pytest
 
-from common.messages import Header, ObservedState, SetNoise, WorldDescription
+from common.messages import Fact, Header, ObservedState, Plan, SetNoise, WorldDescription
 from common.robot import Kinematics, load_robot
+from services.planner.hybrid import HybridPlanner
 from services.planner.symbolic import SymbolicPlanner, TaskPlanner
 from services.twin.sim import Sim
 
 H = Header(robot="sim", seq=0, stamp_ns=0)
+GOALS = {
+    "pour": [Fact("poured", ("container", "target"))],
+    "coaster": [Fact("on", ("bottle", "coaster"))],
+    "coaster_handover": [Fact("on", ("bottle", "coaster"))],
+    "plug": [Fact("disconnected", ("plug",))],
+}
+"""Each scene's task as a goal (the paper's tasks)."""
+
+
+class Planned(NamedTuple):
+    """A scene's start as the planner saw it, and the plan it made from there."""
+
+    observed: ObservedState
+    world: WorldDescription
+    plan: Plan
 
 
 def observe(sim: Sim) -> tuple[ObservedState, WorldDescription]:
@@ -55,3 +73,28 @@ def scene_start(_planner_sims) -> Callable[[str], Sim]:
         return sim
 
     return start
+
+
+@pytest.fixture(scope="session")
+def hybrid() -> HybridPlanner:
+    """The hybrid planner (its own kinematics and domain), seed 1."""
+    return HybridPlanner()
+
+
+@pytest.fixture(scope="session")
+def _hybrid_plans() -> dict[str, Planned]:
+    return {}
+
+
+@pytest.fixture
+def planned(scene_start, hybrid, _hybrid_plans) -> Callable[[str], Planned]:
+    """``planned("coaster")``: the plan for the scene's goal from its start (made once per session)."""
+
+    def plan(scene: str) -> Planned:
+        if scene not in _hybrid_plans:
+            observed, world = observe(scene_start(scene))
+            made = hybrid.plan(observed, world, GOALS[scene], header=H, plan_id=f"plan-{scene}")
+            _hybrid_plans[scene] = Planned(observed, world, made)
+        return _hybrid_plans[scene]
+
+    return plan

@@ -1,0 +1,129 @@
+"""The hybrid planner: a symbolic plan (:class:`~services.planner.symbolic.TaskPlanner`) grounded into
+geometric steps by the action templates (:mod:`services.planner.templates`).
+
+One :class:`Grounding` follows the whole plan: it starts from the observed
+joints and object poses (objects the twin reports held are attached to their
+hands), and each action's template adds its steps from the state the one
+before left, so a later motion is checked with what the hand then holds. The
+symbolic layer decides *what*; the templates decide *where* and *how*, with no
+per-scene code. A step that has no valid motion stops the plan with a
+:class:`GroundingError` naming the action and the step.
+"""
+
+from __future__ import annotations
+
+import msgspec
+
+from common.messages import (
+    Action,
+    Fact,
+    Header,
+    ObjectDescription,
+    ObservedState,
+    Plan,
+    Quat,
+    WorldDescription,
+)
+from common.robot import Kinematics, load_robot
+from services.planner.errors import GeometryError, GroundingError
+from services.planner.scene_model import SceneModel
+from services.planner.symbolic import GroundAction, SymbolicPlan, TaskPlanner
+from services.planner.templates import Grounding, TemplateParams, load_template_params, template_for
+
+__all__ = ["HybridPlanner"]
+
+
+class HybridPlanner:
+    """Symbolic plan (TaskPlanner) grounded into geometric steps (scene_model + motion + timing).
+
+    ``seed`` (> 0) makes every OMPL search repeatable; ``budget_s`` is the
+    longest one free motion may search. Building one loads the robot's
+    kinematics and the domain (a second or two); :meth:`plan` is for one
+    thread at a time.
+    """
+
+    def __init__(
+        self,
+        robot: str = "openarm",
+        *,
+        seed: int = 1,
+        budget_s: float = 5.0,
+        params: TemplateParams | None = None,
+    ) -> None:
+        self.kinematics = Kinematics(load_robot(robot))
+        self.task = TaskPlanner(self.kinematics)
+        self.params = params or load_template_params()
+        self.seed, self.budget_s = seed, budget_s
+        self.last_symbolic: SymbolicPlan | None = None
+
+    def plan(
+        self,
+        observed: ObservedState,
+        world: WorldDescription,
+        goal: list[Fact],
+        *,
+        header: Header,
+        plan_id: str,
+        request_id: str = "",
+    ) -> Plan:
+        """A complete plan (revision 0) reaching ``goal`` from ``observed``.
+
+        Raises the task layer's errors (:class:`MalformedGoalError`,
+        :class:`MalformedFactError`, :class:`NoSymbolicPlanError`) and
+        :class:`GroundingError` when a step of the symbolic plan has no valid motion.
+        """
+        symbolic = self.task.plan(observed, world, goal)
+        self.last_symbolic = symbolic
+        grounding = self.grounding(observed, world, symbolic.facts)
+        actions = [self._ground(grounding, f"a{i}", a) for i, a in enumerate(symbolic.actions)]
+        return Plan(header, plan_id, 0, list(goal), actions, request_id)
+
+    def grounding(self, observed: ObservedState, world: WorldDescription, facts: list[Fact]) -> Grounding:
+        """The geometric state of ``observed``: joints, observed object poses, objects held in hand."""
+        objects = _observed_objects(world, observed)
+        scene = SceneModel(self.kinematics, msgspec.structs.replace(world, objects=list(objects.values())))
+        types = self.task.symbolic.object_types(world, self.kinematics.description.arms, ())
+        table = self.task.reachability.table
+        grounding = Grounding(
+            scene,
+            self.params,
+            orientation=Quat(*table.orientation),
+            objects=objects,
+            lineage=lambda name: self.task.symbolic.lineage(types.get(name, "")),
+            zones=table.zones,
+            facts=facts,
+            tracked=observed.objects,
+            seed=self.seed,
+            budget_s=self.budget_s,
+        )
+        grounding.q = scene.q_full(_arm_joints(observed, self.kinematics))
+        for fact in observed.facts:
+            if fact.predicate == "bound" and fact.value and fact.args[0] in objects:
+                grounding.held_at_start(*fact.args)
+        return grounding
+
+    def _ground(self, grounding: Grounding, action_id: str, action: GroundAction) -> Action:
+        """``action`` with the steps its template builds; a failing step becomes a GroundingError."""
+        grounding.begin(action_id, action.args.values())
+        template = template_for(action.name)
+        try:
+            template(grounding, *action.args.values())
+        except GeometryError as error:
+            raise GroundingError(str(action), grounding.step_id, error) from error
+        steps = grounding.finish(action.effects)
+        return msgspec.structs.replace(action.to_action(action_id), steps=steps)
+
+
+def _observed_objects(world: WorldDescription, observed: ObservedState) -> dict[str, ObjectDescription]:
+    """The world's objects, each at its observed pose where the twin reports one."""
+    return {
+        obj.name: msgspec.structs.replace(obj, pose=observed.objects.get(obj.name, obj.pose))
+        for obj in world.objects
+    }
+
+
+def _arm_joints(observed: ObservedState, kinematics: Kinematics) -> dict[str, float]:
+    """The observed arm joints by name (the fingers stay open in the planner's model)."""
+    arm_joints = {j for arm in kinematics.description.arms.values() for j in arm.joints}
+    joints = observed.joints
+    return {n: p for n, p in zip(joints.names, joints.positions, strict=True) if n in arm_joints}

@@ -1,0 +1,271 @@
+"""The planner process on a private router beside a real twin: plans, failures by layer, health.
+
+One router, twin (coaster scene, noise off) and planner serve the module's
+tests, which leave the scene as they found it; the planner alone, with no twin,
+gets its own router.
+"""
+
+from __future__ import annotations
+
+import contextlib
+import threading
+import time
+from collections.abc import Iterator
+from pathlib import Path
+from typing import NamedTuple
+
+import msgspec
+import pytest
+
+from common.bus import Bus, BusConfig
+from common.messages import (
+    Fact,
+    Header,
+    Health,
+    Injection,
+    InjectionResult,
+    MoveObject,
+    Plan,
+    PlanFailure,
+    PlanRequest,
+    Pose,
+    Vec3,
+    WorldDescription,
+)
+from common.procs import Proc, free_port, port_is_listening, wait_for
+from common.topics import INJECTION, INJECTION_RESULT, PLAN, PLAN_FAILURE, PLAN_REQUEST, WORLD, health_topic
+from services.planner.errors import (
+    DomainError,
+    GroundingError,
+    MalformedGoalError,
+    NoPathError,
+    NoSymbolicPlanError,
+    UnknownObjectError,
+)
+from services.planner.service import Failure, failure_of
+
+ON_COASTER = [Fact("on", ("bottle", "coaster"))]
+FAR = Pose(position=Vec3(0.70, 0.55, -0.332))
+"""A place on the table no arm of the OpenArm reaches."""
+ANSWER_S = 30.0
+START_S = 40.0
+
+
+class Answers:
+    """Every Plan and PlanFailure seen, by request id."""
+
+    def __init__(self, bus: Bus) -> None:
+        self._by_id: dict[str, Plan | PlanFailure] = {}
+        self._lock = threading.Lock()
+        bus.subscribe(PLAN, self._add)
+        bus.subscribe(PLAN_FAILURE, self._add)
+
+    def _add(self, msg: Plan | PlanFailure) -> None:
+        with self._lock:
+            self._by_id[msg.request_id] = msg
+
+    def get(self, request_id: str) -> Plan | PlanFailure | None:
+        with self._lock:
+            return self._by_id.get(request_id)
+
+    def wait(self, request_id: str, timeout: float = ANSWER_S) -> Plan | PlanFailure:
+        return wait_for(lambda: self.get(request_id), timeout=timeout)
+
+
+class Stack(NamedTuple):
+    router: str
+    bus: Bus
+    answers: Answers
+    twin: Proc
+    planner: Proc
+
+
+@contextlib.contextmanager
+def private_router(log_dir: Path) -> Iterator[str]:
+    """A router process on a free port (like the ``router`` fixture, for a module's stack)."""
+    port = free_port()
+    endpoint = f"tcp/127.0.0.1:{port}"
+    proc = Proc.module("services.router", "--router", endpoint, log=log_dir / "router.log")
+    try:
+        wait_for(lambda: port_is_listening(port) or not proc.alive(), timeout=10)
+        assert proc.alive(), proc.output()
+        yield endpoint
+    finally:
+        proc.stop()
+
+
+def start_twin(router: str, log_dir: Path) -> Proc:
+    args = ("--router", router, "--set", "scene=coaster", "--set", "noise=false")
+    return Proc.module("services.twin", *args, log=log_dir / "twin.log")
+
+
+def start_planner(router: str, log_dir: Path, *settings: str) -> Proc:
+    args = [arg for setting in settings for arg in ("--set", setting)]
+    return Proc.module("services.planner", "--router", router, *args, log=log_dir / "planner.log")
+
+
+def health(bus: Bus) -> Health | None:
+    replies = bus.query(health_topic("planner").key("sim"), timeout=1.0)
+    return replies[0][1] if replies else None
+
+
+def wait_alive(bus: Bus, proc: Proc, service: str) -> None:
+    wait_for(lambda: ("sim", service) in bus.alive() or not proc.alive(), timeout=START_S)
+    assert proc.alive(), proc.output()
+
+
+def ask(bus: Bus, request_id: str, goal: list[Fact], *, scene: str = "", robot: str = "sim") -> float:
+    """Publish a plan request; returns the (monotonic) time it went out."""
+    header = Header(robot=robot, seq=0, stamp_ns=0)
+    bus.publisher(PLAN_REQUEST).publish(PlanRequest(header, request_id, goal, scene))
+    return time.monotonic()
+
+
+@contextlib.contextmanager
+def planning_stack(log_dir: Path) -> Iterator[Stack]:
+    """Router, twin and planner, with the planner ready (it has the twin's world)."""
+    with private_router(log_dir) as router, Bus(BusConfig(router=router), "sim", "test") as bus:
+        answers = Answers(bus)
+        twin, planner = start_twin(router, log_dir), start_planner(router, log_dir)
+        try:
+            wait_alive(bus, twin, "twin")
+            wait_alive(bus, planner, "planner")
+            wait_for(lambda: (h := health(bus)) is not None and h.state == "ready", timeout=10)
+            yield Stack(router, bus, answers, twin, planner)
+        finally:
+            codes = planner.stop(), twin.stop()
+        assert codes == (0, 0), planner.output() + twin.output()
+
+
+@pytest.fixture(scope="module")
+def stack(tmp_path_factory) -> Iterator[Stack]:
+    with planning_stack(tmp_path_factory.mktemp("planner_stack")) as running:
+        yield running
+
+
+def test_the_planner_is_ready_once_the_twins_world_has_arrived(stack):
+    state = health(stack.bus)
+    assert state.state == "ready" and state.reason == ""
+
+
+def test_a_plan_request_is_answered_with_a_plan_of_pick_and_place_steps(stack, record_property):
+    sent = ask(stack.bus, "r-plan", ON_COASTER)
+    plan = stack.answers.wait("r-plan")
+    record_property("request_to_plan_s", round(time.monotonic() - sent, 3))
+    assert isinstance(plan, Plan), plan
+    assert plan.request_id == "r-plan" and plan.revision == 0 and plan.plan_id
+    assert plan.goal == ON_COASTER
+    assert [a.name for a in plan.actions] == ["pick", "place"]
+    assert all(action.steps for action in plan.actions)
+    assert plan.header.robot == "sim" and plan.header.stamp_ns > 0, "stamped with the observed sim time"
+
+
+def test_a_goal_naming_an_unknown_object_fails_in_the_input_layer_naming_it(stack):
+    ask(stack.bus, "r-ceiling", [Fact("on", ("bottle", "ceiling"))])
+    failure = stack.answers.wait("r-ceiling")
+    assert isinstance(failure, PlanFailure), failure
+    assert failure.layer == "input"
+    assert "'ceiling'" in failure.reason and "coaster" in failure.reason
+
+
+def test_requests_for_another_scene_or_robot_or_without_an_id_fail_in_the_input_layer(stack):
+    ask(stack.bus, "r-scene", ON_COASTER, scene="pour")
+    ask(stack.bus, "r-robot", ON_COASTER, robot="other")
+    ask(stack.bus, "", ON_COASTER)
+    scene, robot, no_id = (stack.answers.wait(r) for r in ("r-scene", "r-robot", ""))
+    assert scene.layer == robot.layer == no_id.layer == "input"
+    assert "scene 'pour'" in scene.reason and "'coaster'" in scene.reason
+    assert "robot 'other'" in robot.reason and "'sim'" in robot.reason
+    assert "empty request_id" in no_id.reason
+
+
+def test_a_malformed_request_payload_is_counted_and_the_planner_keeps_answering(stack):
+    before = health(stack.bus).counters["decode_errors"]
+    raw = stack.bus.publisher(PLAN_REQUEST)
+    raw.put_raw(msgspec.msgpack.encode({"request_id": 5, "goal": "on(bottle, coaster)"}))
+    raw.put_raw(b"\xc1 not msgpack")
+    wait_for(lambda: health(stack.bus).counters["decode_errors"] >= before + 2, timeout=10)
+    ask(stack.bus, "r-after", [Fact("on", ("bottle", "ceiling"))])
+    assert stack.answers.wait("r-after").layer == "input"
+    assert stack.planner.alive()
+
+
+@pytest.fixture
+def coaster_out_of_reach(stack) -> Iterator[None]:
+    """Move the coaster where no arm reaches it, and wait for the twin to describe it there; put it back."""
+    worlds: list[WorldDescription] = []
+    results: list[InjectionResult] = []
+    stack.bus.subscribe(WORLD, worlds.append)
+    stack.bus.subscribe(INJECTION_RESULT, results.append)
+    wait_for(lambda: worlds, timeout=5)
+    home = next(o.pose for o in worlds[-1].objects if o.name == "coaster")
+    injections = stack.bus.publisher(INJECTION)
+
+    def move(pose: Pose, request_id: str) -> None:
+        injections.publish(Injection(Header("sim", 0, 0), request_id, MoveObject("coaster", pose=pose)))
+        wait_for(lambda: any(r.request_id == request_id for r in results), timeout=5)
+        assert next(r for r in results if r.request_id == request_id).status == "applied"
+        wait_for(lambda: abs(_coaster_x(worlds[-1]) - pose.position.x) < 0.01, timeout=5)
+
+    move(FAR, "far")
+    yield
+    move(home, "home")
+
+
+def _coaster_x(world: WorldDescription) -> float:
+    return next(o.pose.position.x for o in world.objects if o.name == "coaster")
+
+
+def test_a_coaster_no_arm_reaches_fails_in_the_symbolic_layer_saying_so(stack, coaster_out_of_reach):
+    ask(stack.bus, "r-far", ON_COASTER)
+    failure = stack.answers.wait("r-far")
+    assert isinstance(failure, PlanFailure), failure
+    assert failure.layer == "symbolic"
+    assert "no arm reaches coaster" in failure.reason
+    assert failure.failed_action == failure.failed_step == ""
+
+
+def test_without_a_twin_the_planner_is_degraded_and_refuses_requests_saying_so(bus, router, tmp_path):
+    answers = Answers(bus)
+    planner = start_planner(router, tmp_path)
+    try:
+        wait_alive(bus, planner, "planner")
+        state = health(bus)
+        assert state.state == "degraded"
+        assert "no world description from the twin yet" in state.reason
+        ask(bus, "r-alone", ON_COASTER)
+        failure = answers.wait("r-alone")
+        assert failure.layer == "input"
+        assert "the twin has not been heard yet" in failure.reason and "rt/sim/twin/world" in failure.reason
+    finally:
+        assert planner.stop() == 0, planner.output()
+
+
+def test_when_the_twin_falls_silent_the_planner_degrades_and_refuses_to_plan_from_the_old_state(
+    bus, router, tmp_path
+):
+    answers = Answers(bus)
+    twin, planner = start_twin(router, tmp_path), start_planner(router, tmp_path, "twin_timeout_s=1.0")
+    try:
+        wait_alive(bus, twin, "twin")
+        wait_alive(bus, planner, "planner")
+        wait_for(lambda: health(bus).state == "ready", timeout=10)
+        assert twin.stop() == 0
+        wait_for(lambda: "the twin has been silent for" in health(bus).reason, timeout=10)
+        assert health(bus).state == "degraded"
+        ask(bus, "r-silent", ON_COASTER)
+        failure = answers.wait("r-silent")
+        assert failure.layer == "input" and "the twin has been silent for" in failure.reason
+    finally:
+        twin.stop()
+        assert planner.stop() == 0, planner.output()
+
+
+def test_planner_errors_map_to_the_layer_that_raised_them():
+    grounding = GroundingError("pick(right, bottle, table)", "a0.approach", NoPathError("no path in 5 s"))
+    assert failure_of(grounding) == Failure("geometric", "pick(right, bottle, table)", "a0.approach")
+    assert failure_of(UnknownObjectError("goal names 'ceiling'")) == Failure("input")
+    assert failure_of(MalformedGoalError("the goal is empty")) == Failure("input")
+    assert failure_of(NoSymbolicPlanError("no plan", [], [], [])) == Failure("symbolic")
+    assert failure_of(DomainError("object of unknown type")) == Failure("symbolic")
+    assert failure_of(RuntimeError("a bug")) == Failure("geometric")
