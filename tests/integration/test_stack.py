@@ -98,12 +98,17 @@ def health_pid(bus: Bus, service: str) -> int | None:
     return next((msg.pid for _, msg in replies if isinstance(msg, Health)), None)
 
 
+def every_service_ready(stack) -> bool:
+    """A service can be alive yet degraded until its inputs arrive (the planner until the twin's world)."""
+    return all(s["health"]["state"] == "ready" for s in stack.status()["services"].values())
+
+
 def test_up_brings_every_process_alive_and_down_leaves_nothing(stack):
     stack.up()
     status = stack.status()
     assert set(status["services"]) == set(SERVICES)
     assert all(s["alive"] and s["state"] == "RUNNING" for s in status["services"].values()), status
-    assert all(s["health"]["state"] == "ready" for s in status["services"].values()), status
+    wait_for(lambda: every_service_ready(stack), timeout=15)
     again = stack.rtamp("up", "--router", stack.router)
     assert again.returncode == 1 and "already up" in again.stderr
     elsewhere = stack.rtamp("up", "--router", stack.router, run_dir=stack.run_dir.with_name("other"))
