@@ -39,7 +39,7 @@ processes:
 
   planner:
     command: $python -m services.planner
-    subscribes: [operator/plan_request, twin/observed, twin/world]
+    subscribes: [operator/plan_request, twin/observed, twin/world, reactivity/reaction]
     publishes:
       - planner/plan: Plan
       - planner/update: PlanUpdate

@@ -9,7 +9,16 @@ periodic one, so a restarted planner needs to ask nobody for it.
 
 Every request is answered with a :class:`~common.messages.Plan` on
 ``planner/plan`` or a :class:`~common.messages.PlanFailure` on
-``planner/plan_failure``, both echoing its ``request_id``. A request this
+``planner/plan_failure``, both echoing its ``request_id``. Reaction requests
+(``reactivity/reaction``) for the planner's policies (``geom.adapt``,
+``geom.replan``, ``symb.replan``; the executor handles the others) join the
+same queue and are answered by :class:`~services.planner.policies.Policies`
+with a :class:`~common.messages.PlanUpdate` on ``planner/update`` and a
+``PolicyResult`` (``applied``) on ``planner/policy_result``, or a
+``PolicyResult`` (``not_applicable``, reason) alone. The service keeps every
+plan it published by ``plan_id`` and revision, so it continues the plan the
+executor runs; a request for an unknown plan or an old revision is not
+applicable. A request this
 service cannot take (no twin heard, another robot, another scene) fails in
 layer ``input`` before the planner runs; the planner's own errors map to the
 layer that raised them (:func:`failure_of`).
@@ -28,9 +37,27 @@ import msgspec
 
 from common.bus import Bus
 from common.config import ServiceConfig
-from common.messages import Header, ObservedState, PlanFailure, PlanRequest, WorldDescription
+from common.messages import (
+    Header,
+    ObservedState,
+    Plan,
+    PlanFailure,
+    PlanRequest,
+    PolicyResult,
+    ReactionRequest,
+    WorldDescription,
+)
 from common.runtime import Service, State
-from common.topics import OBSERVED, PLAN, PLAN_FAILURE, PLAN_REQUEST, WORLD
+from common.topics import (
+    OBSERVED,
+    PLAN,
+    PLAN_FAILURE,
+    PLAN_REQUEST,
+    PLAN_UPDATE,
+    POLICY_RESULT,
+    REACTION,
+    WORLD,
+)
 from services.planner.errors import (
     GeometryError,
     GroundingError,
@@ -40,6 +67,7 @@ from services.planner.errors import (
     PlannerError,
 )
 from services.planner.hybrid import HybridPlanner
+from services.planner.policies import POLICY_NAMES, NotApplicableError, Policies, spliced
 
 __all__ = ["Failure", "PlannerConfig", "PlannerService", "failure_of"]
 
@@ -109,7 +137,9 @@ class PlannerService(Service[PlannerConfig]):
 
     def __init__(self, config: PlannerConfig, bus: Bus) -> None:
         super().__init__(config, bus)
-        self._inbox: queue.SimpleQueue[PlanRequest] = queue.SimpleQueue()
+        self._inbox: queue.SimpleQueue[PlanRequest | ReactionRequest] = queue.SimpleQueue()
+        self._published: dict[tuple[str, int], Plan] = {}
+        self._latest: dict[str, int] = {}
         self._observed: _Heard | None = None
         self._world: _Heard | None = None
         self._fault = ""
@@ -118,12 +148,16 @@ class PlannerService(Service[PlannerConfig]):
         cfg = self.config
         self._plans = self.bus.publisher(PLAN)
         self._failures = self.bus.publisher(PLAN_FAILURE)
+        self._updates = self.bus.publisher(PLAN_UPDATE)
+        self._results = self.bus.publisher(POLICY_RESULT)
         self.bus.subscribe(OBSERVED, self._on_observed)
         self.bus.subscribe(WORLD, self._on_world)
         started = time.perf_counter()
         self.planner = HybridPlanner(cfg.model, seed=cfg.seed, budget_s=cfg.budget_s)
+        self.policies = Policies(self.planner)
         log.info("hybrid planner for %s built in %.2f s", cfg.model, time.perf_counter() - started)
         self.bus.subscribe(PLAN_REQUEST, self._inbox.put)
+        self.bus.subscribe(REACTION, self._on_reaction)
 
     def run(self, stop: threading.Event) -> None:
         while not stop.is_set():
@@ -131,7 +165,10 @@ class PlannerService(Service[PlannerConfig]):
                 request = self._inbox.get(timeout=0.1)
             except queue.Empty:
                 continue
-            self._answer(request)
+            if isinstance(request, ReactionRequest):
+                self._react(request)
+            else:
+                self._answer(request)
 
     def condition(self) -> tuple[State, str]:
         if self._fault:
@@ -148,6 +185,11 @@ class PlannerService(Service[PlannerConfig]):
 
     def _on_world(self, msg: WorldDescription) -> None:
         self._world = _Heard(msg, time.monotonic())
+
+    def _on_reaction(self, msg: ReactionRequest) -> None:
+        """Queue the reactions the planner answers; the executor handles the other policies."""
+        if msg.policy in POLICY_NAMES:
+            self._inbox.put(msg)
 
     def _answer(self, request: PlanRequest) -> None:
         started = time.perf_counter()
@@ -170,6 +212,7 @@ class PlannerService(Service[PlannerConfig]):
             return
         stamp = observed.msg.header.stamp_ns
         self._plans.publish(msgspec.structs.replace(plan, header=self._plans.header(stamp)))
+        self._keep(plan)
         steps = sum(len(a.steps) for a in plan.actions)
         elapsed = time.perf_counter() - started
         log.info(
@@ -180,6 +223,82 @@ class PlannerService(Service[PlannerConfig]):
             steps,
             elapsed,
         )
+
+    def _react(self, request: ReactionRequest) -> None:
+        """Answer a reaction with an update and ``applied``, or ``not_applicable`` with the reason."""
+        started = time.perf_counter()
+        observed, world = self._observed, self._world
+        try:
+            plan = self._plan_for(request)
+            refusal = self._reaction_refusal(request, observed, world)
+            if refusal:
+                raise NotApplicableError(refusal)
+            update = self.policies.answer(request, plan, observed.msg, world.msg)
+        except NotApplicableError as error:
+            self._result(request, "not_applicable", str(error), observed)
+            return
+        except Exception as error:  # every request is answered, whatever went wrong
+            log.error("reaction %s crashed", request.request_id, exc_info=error)
+            self._fault = f"reaction {request.request_id!r} crashed: {error!r}"
+            reason = f"internal planner error (see the planner's log): {error!r}"
+            self._result(request, "not_applicable", reason, observed)
+            return
+        stamp = observed.msg.header.stamp_ns
+        self._updates.publish(msgspec.structs.replace(update, header=self._updates.header(stamp)))
+        self._keep(spliced(plan, update))
+        self._result(request, "applied", "", observed)
+        log.info(
+            "%s: %s %s revision %d -> %d from %s in %.3f s",
+            request.request_id,
+            request.policy,
+            plan.plan_id,
+            update.base_revision,
+            update.revision,
+            update.from_step,
+            time.perf_counter() - started,
+        )
+
+    def _plan_for(self, request: ReactionRequest) -> Plan:
+        """The published plan the request continues; an unknown plan or an old revision is not applicable."""
+        latest = self._latest.get(request.plan_id)
+        if latest is None:
+            known = ", ".join(sorted(self._latest)) or "none yet"
+            raise NotApplicableError(f"unknown plan {request.plan_id!r}; plans published: {known}")
+        if request.revision != latest:
+            raise NotApplicableError(
+                f"plan {request.plan_id!r} is at revision {latest}, "
+                f"the request is for revision {request.revision} (an old one)"
+            )
+        return self._published[(request.plan_id, latest)]
+
+    def _reaction_refusal(
+        self, request: ReactionRequest, observed: _Heard | None, world: _Heard | None
+    ) -> str:
+        """Why the reaction cannot be computed from what the twin has said, or ``""``."""
+        robot = self.config.robot
+        if request.header.robot != robot:
+            return f"the request is for robot {request.header.robot!r}, this planner plans for {robot!r}"
+        if observed is None or world is None:
+            return "the twin has not been heard yet: no observed state or world description"
+        return self._twin_silence()
+
+    def _result(
+        self,
+        request: ReactionRequest,
+        status: Literal["applied", "not_applicable"],
+        reason: str,
+        observed: _Heard | None,
+    ) -> None:
+        stamp = observed.msg.header.stamp_ns if observed else 0
+        if status != "applied":
+            log.info("%s: %s not applicable: %s", request.request_id, request.policy, reason)
+        header = self._results.header(stamp)
+        self._results.publish(PolicyResult(header, request.request_id, request.policy, status, reason))
+
+    def _keep(self, plan: Plan) -> None:
+        """Remember a published plan (each revision) so reactions can continue it."""
+        self._published[(plan.plan_id, plan.revision)] = plan
+        self._latest[plan.plan_id] = plan.revision
 
     def _planning_failed(self, request: PlanRequest, error: Exception, observed: _Heard) -> None:
         failure = failure_of(error)

@@ -28,12 +28,26 @@ from common.messages import (
     Plan,
     PlanFailure,
     PlanRequest,
+    PlanUpdate,
+    PolicyResult,
     Pose,
+    ReactionRequest,
     Vec3,
     WorldDescription,
 )
 from common.procs import Proc, free_port, port_is_listening, wait_for
-from common.topics import INJECTION, INJECTION_RESULT, PLAN, PLAN_FAILURE, PLAN_REQUEST, WORLD, health_topic
+from common.topics import (
+    INJECTION,
+    INJECTION_RESULT,
+    PLAN,
+    PLAN_FAILURE,
+    PLAN_REQUEST,
+    PLAN_UPDATE,
+    POLICY_RESULT,
+    REACTION,
+    WORLD,
+    health_topic,
+)
 from services.planner.errors import (
     DomainError,
     GroundingError,
@@ -52,23 +66,23 @@ START_S = 40.0
 
 
 class Answers:
-    """Every Plan and PlanFailure seen, by request id."""
+    """Every answer of one topic seen (Plan and PlanFailure by default), by request id."""
 
-    def __init__(self, bus: Bus) -> None:
-        self._by_id: dict[str, Plan | PlanFailure] = {}
+    def __init__(self, bus: Bus, topics=(PLAN, PLAN_FAILURE)) -> None:
+        self._by_id: dict[str, msgspec.Struct] = {}
         self._lock = threading.Lock()
-        bus.subscribe(PLAN, self._add)
-        bus.subscribe(PLAN_FAILURE, self._add)
+        for topic in topics:
+            bus.subscribe(topic, self._add)
 
-    def _add(self, msg: Plan | PlanFailure) -> None:
+    def _add(self, msg: msgspec.Struct) -> None:
         with self._lock:
             self._by_id[msg.request_id] = msg
 
-    def get(self, request_id: str) -> Plan | PlanFailure | None:
+    def get(self, request_id: str) -> msgspec.Struct | None:
         with self._lock:
             return self._by_id.get(request_id)
 
-    def wait(self, request_id: str, timeout: float = ANSWER_S) -> Plan | PlanFailure:
+    def wait(self, request_id: str, timeout: float = ANSWER_S) -> msgspec.Struct:
         return wait_for(lambda: self.get(request_id), timeout=timeout)
 
 
@@ -158,6 +172,33 @@ def test_a_plan_request_is_answered_with_a_plan_of_pick_and_place_steps(stack, r
     assert [a.name for a in plan.actions] == ["pick", "place"]
     assert all(action.steps for action in plan.actions)
     assert plan.header.robot == "sim" and plan.header.stamp_ns > 0, "stamped with the observed sim time"
+
+
+def react(bus: Bus, request_id: str, policy: str, plan_id: str, revision: int, step: str = "") -> None:
+    """Publish a reaction request at the plan's first action (and ``step``), like the reactivity service."""
+    header = Header(robot="sim", seq=0, stamp_ns=0)
+    request = ReactionRequest(header, request_id, policy, plan_id, revision, "a0", step)
+    bus.publisher(REACTION).publish(request)
+
+
+def test_a_reaction_to_a_published_plan_gets_a_plan_update_and_an_applied_result(stack):
+    updates, results = Answers(stack.bus, [PLAN_UPDATE]), Answers(stack.bus, [POLICY_RESULT])
+    ask(stack.bus, "r-react", ON_COASTER)
+    plan = stack.answers.wait("r-react")
+    react(stack.bus, "x-replan", "geom.replan", plan.plan_id, 0, "a0.approach")
+    result, update = results.wait("x-replan"), updates.wait("x-replan")
+    assert isinstance(result, PolicyResult) and (result.status, result.reason) == ("applied", "")
+    assert isinstance(update, PlanUpdate) and update.policy == "geom.replan"
+    assert (update.plan_id, update.base_revision, update.revision) == (plan.plan_id, 0, 1)
+    assert (update.from_action, update.from_step) == ("a0", "a0.approach")
+    assert [a.name for a in update.actions] == ["pick", "place"]
+    react(stack.bus, "x-old", "geom.replan", plan.plan_id, 0)
+    react(stack.bus, "x-halt", "exec.halt", plan.plan_id, 1)
+    react(stack.bus, "x-unknown", "symb.replan", "plan-nobody", 0)
+    old, unknown = results.wait("x-old"), results.wait("x-unknown")
+    assert old.status == "not_applicable" and "is at revision 1" in old.reason and "revision 0" in old.reason
+    assert unknown.status == "not_applicable" and "unknown plan 'plan-nobody'" in unknown.reason
+    assert results.get("x-halt") is None and updates.get("x-old") is None, "the executor handles exec.halt"
 
 
 def test_a_goal_naming_an_unknown_object_fails_in_the_input_layer_naming_it(stack):
