@@ -62,6 +62,21 @@ def reactivity(
     _show(figures, as_json, "rtamp bench reactivity")
 
 
+@bench_app.command("planner")
+def planner(
+    as_json: Annotated[bool, typer.Option("--json", help="print the figures as JSON")] = False,
+    reps: Annotated[int, typer.Option(help="full plans and policy answers per scene (median)")] = 5,
+    ik_samples: Annotated[int, typer.Option(help="random reachable IK targets per arm")] = 200,
+    checks: Annotated[int, typer.Option(help="collision checks per scene and configuration set")] = 2000,
+    transits: Annotated[int, typer.Option(help="OMPL transits per scene")] = 10,
+) -> None:
+    """Full plan per scene (symbolic vs geometric), IK, collision checks, OMPL vs overhead, policies."""
+    from benchmarks.planner import run, table_rows
+
+    figures = run(reps=reps, ik_samples=ik_samples, checks=checks, transits=transits)
+    _show(figures if as_json else table_rows(figures), as_json, "rtamp bench planner")
+
+
 def _show(figures: dict, as_json: bool, title: str) -> None:
     if as_json:
         sys.stdout.write(msgspec.json.encode(figures).decode() + "\n")
