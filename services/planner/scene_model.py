@@ -24,10 +24,12 @@ Configurations are Pinocchio ``q`` vectors (``kin.model.nq``,), see
 
 from __future__ import annotations
 
+import weakref
 from collections.abc import Mapping
 from typing import NamedTuple
 
 import coal
+import msgspec
 import numpy as np
 import pinocchio as pin
 
@@ -39,6 +41,13 @@ from services.planner.errors import GeometryError, UnknownBodyError
 __all__ = ["Contact", "SceneModel", "coal_shape"]
 
 _HAND_LINKS = ("ee_base_link", "ee_inner_finger", "ee_outer_finger")
+_LAYOUT_CACHE_SIZE = 32
+_BUILT: weakref.WeakKeyDictionary[Kinematics, dict[bytes, _Built]] = weakref.WeakKeyDictionary()
+"""Per Kinematics, the geometry (objects and declared pairs) of each world layout seen so far.
+
+Probing the self pairs and declaring ~1700 pairs costs most of a scene's build, and every
+reaction request builds a scene of the same objects in new poses: a copy of the built
+geometry with the poses set again is the same scene, pair for pair, in a fraction of the time."""
 
 
 class Contact(NamedTuple):
@@ -58,6 +67,15 @@ class _Owner(NamedTuple):
     name: str
     arm: str = ""
     hand: bool = False
+
+
+class _Built(NamedTuple):
+    """A world layout's geometry (robot and objects, every pair declared), its pairs' geometry ids
+    and the robot's self pairs among them."""
+
+    geometry: pin.GeometryModel
+    pairs: tuple[tuple[int, int], ...]
+    self_pairs: list[tuple[int, int]]
 
 
 def coal_shape(shape: str, size: list[float]) -> coal.CollisionGeometry:
@@ -98,10 +116,23 @@ class SceneModel:
         self._attached: dict[str, str] = {}
         self._allowed: set[frozenset[str]] = set()
         self._base_inv = pin.SE3(pose_to_matrix(kin.base)).inverse()
-        self._self_pairs = self._robot_pairs()
-        for obj in world.objects if world is not None else ():
-            self._add_object(obj)
-        self._rebuild()
+        objects = world.objects if world is not None else []
+        built = _BUILT.setdefault(kin, {})
+        layout = msgspec.msgpack.encode([(o.name, o.shape, o.size, o.parts) for o in objects])
+        cached = built.get(layout)
+        if cached is not None:
+            self.geometry = cached.geometry.copy()
+        for obj in objects:
+            self._add_object(obj, reuse=cached is not None)
+        if cached is None:
+            self._declare_pairs()
+            pairs = tuple((p.first, p.second) for p in self.geometry.collisionPairs)
+            cached = _Built(self.geometry.copy(), pairs, self._self_pairs)
+            if len(built) >= _LAYOUT_CACHE_SIZE:
+                built.clear()
+            built[layout] = cached
+        self._pairs, self._self_pairs = cached.pairs, cached.self_pairs
+        self._new_data()
 
     # -- configuration ---------------------------------------------------------------------------
 
@@ -221,12 +252,8 @@ class SceneModel:
 
     def _robot_pairs(self) -> list[tuple[int, int]]:
         """Self-collision pairs: candidates by the rules above, minus those touching at home."""
-        candidates = [
-            (i, j)
-            for i in range(len(self._owners))
-            for j in range(i + 1, len(self._owners))
-            if self._self_candidate(i, j)
-        ]
+        robot = len(self.kin.geometry.geometryObjects)
+        candidates = [(i, j) for i in range(robot) for j in range(i + 1, robot) if self._self_candidate(i, j)]
         probe = self.geometry.copy()
         probe.removeAllCollisionPairs()
         for i, j in candidates:
@@ -245,7 +272,8 @@ class SceneModel:
         ji, jj = gi.parentJoint, gj.parentJoint
         return ji != jj and self.model.parents[ji] != jj and self.model.parents[jj] != ji
 
-    def _add_object(self, obj: ObjectDescription) -> None:
+    def _add_object(self, obj: ObjectDescription, *, reuse: bool = False) -> None:
+        """Add ``obj``'s parts at its pose; ``reuse``: the geometry has them already, only place them."""
         if obj.name in self._objects or obj.name in self.kin.description.arms:
             raise GeometryError(f"object name {obj.name!r} is used twice (or is an arm's name)")
         parts = obj.parts if obj.shape == "compound" else [ObjectPart(obj.shape, obj.size, IDENTITY)]
@@ -255,18 +283,23 @@ class SceneModel:
         ids, locals_ = [], []
         for k, part in enumerate(parts):
             local = pin.SE3(pose_to_matrix(part.pose))
-            geom = pin.GeometryObject(
-                f"{obj.name}[{k}]", 0, 0, root * local, coal_shape(part.shape, part.size)
-            )
-            ids.append(self.geometry.addGeometryObject(geom))
+            if reuse:
+                ids.append(len(self._owners))
+                self.geometry.geometryObjects[ids[-1]].placement = root * local
+            else:
+                geom = pin.GeometryObject(
+                    f"{obj.name}[{k}]", 0, 0, root * local, coal_shape(part.shape, part.size)
+                )
+                ids.append(self.geometry.addGeometryObject(geom))
             locals_.append(local)
             self._owners.append(_Owner(obj.name))
         self._objects[obj.name] = ids
         self._locals[obj.name] = locals_
 
-    def _rebuild(self) -> None:
+    def _declare_pairs(self) -> None:
         """Declare every pair that can ever matter; the policy then switches them on and off."""
         self.geometry.removeAllCollisionPairs()
+        self._self_pairs = self._robot_pairs()
         for i, j in self._self_pairs:
             self.geometry.addCollisionPair(pin.CollisionPair(i, j))
         robot = range(len(self.kin.geometry.geometryObjects))
@@ -279,6 +312,9 @@ class SceneModel:
                 for i in ids:
                     for j in other:
                         self.geometry.addCollisionPair(pin.CollisionPair(i, j))
+
+    def _new_data(self) -> None:
+        """The geometry's data with the margin, and the pair policy applied."""
         self.gdata = self.geometry.createData()
         self.gdata.setSecurityMargins(
             self.geometry, np.full((self.geometry.ngeoms, self.geometry.ngeoms), self.margin_m)
@@ -287,8 +323,8 @@ class SceneModel:
 
     def _refresh_pairs(self) -> None:
         """Apply the pair policy, and rebuild the broad phase (AABB tree) over the geometry as it now is."""
-        for k, pair in enumerate(self.geometry.collisionPairs):
-            if self._active(self._owners[pair.first], self._owners[pair.second]):
+        for k, (i, j) in enumerate(self._pairs):
+            if self._active(self._owners[i], self._owners[j]):
                 self.gdata.activateCollisionPair(k)
             else:
                 self.gdata.deactivateCollisionPair(k)
