@@ -16,8 +16,6 @@ import tempfile
 import threading
 import time
 import timeit
-from collections.abc import Iterator
-from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
 
@@ -30,18 +28,9 @@ from benchmarks.peer import FLOOD, PING, PONG, peer_name
 from common import codec
 from common.bus import Bus, BusConfig, encoding_for
 from common.messages import ObservedState
-from common.procs import PYTHON, Proc, free_port, port_is_listening, wait_for
+from common.procs import PYTHON, Proc, private_router, wait_for
 
 __all__ = ["run"]
-
-
-@contextmanager
-def _router(work: Path) -> Iterator[str]:
-    port = free_port()
-    endpoint = f"tcp/127.0.0.1:{port}"
-    with Proc([PYTHON, "-m", "services.router", "--router", endpoint], work / "router.log"):
-        wait_for(lambda: port_is_listening(port), timeout=15)
-        yield endpoint
 
 
 def _wait_alive(bus: Bus, service: str) -> None:
@@ -178,7 +167,7 @@ def run(rounds: int = 2000, flood: int = 50000, recorded: int = 40000) -> dict[s
     sys.setswitchinterval(0.001)
     with tempfile.TemporaryDirectory(prefix="rtamp-bench-") as tmp:
         work = Path(tmp)
-        with _router(work) as router, Bus(BusConfig(router=router), "sim", "bench") as bus:
+        with private_router(work) as router, Bus(BusConfig(router=router), "sim", "bench") as bus:
             latency = _latency(bus, router, work, rounds)
             raw = _throughput(bus, router, work, False, flood)
             typed = _throughput(bus, router, work, True, flood)

@@ -50,7 +50,7 @@ from common.messages import (
     ReactionRequest,
     Vec3,
 )
-from common.procs import PYTHON, Proc, free_port, port_is_listening, wait_for
+from common.procs import PYTHON, Proc, private_router, wait_for
 from common.topics import EXPECTED, OBSERVED, REACTION, UPDATE_RESULT, tick_ack_topic
 from services.reactivity.engine import Engine, EngineConfig
 from services.reactivity.library import BUILTIN_DIR, load_library
@@ -279,10 +279,7 @@ def _bench_library(work: Path) -> Path:
 
 @contextmanager
 def _reactivity(work: Path) -> Iterator[tuple[Bus, str]]:
-    port = free_port()
-    router = f"tcp/127.0.0.1:{port}"
-    with Proc([PYTHON, "-m", "services.router", "--router", router], work / "router.log"):
-        wait_for(lambda: port_is_listening(port), timeout=15)
+    with private_router(work) as router:
         args = [PYTHON, "-m", "services.reactivity", "--router", router, "--set", "builtin_library=false"]
         args += ["--set", f"library=['{_bench_library(work)}']", "--set", "selection_window_s=0"]
         with Proc(args, work / "reactivity.log"), Bus(BusConfig(router=router), "sim", "bench") as bus:

@@ -25,7 +25,7 @@ import mujoco
 from benchmarks.bus import _percentile
 from common.bus import Bus, BusConfig
 from common.messages import Header
-from common.procs import PYTHON, Proc, free_port, port_is_listening, wait_for
+from common.procs import PYTHON, Proc, private_router, wait_for
 from common.topics import OBSERVED
 from services.twin.scenes import SCENES
 from services.twin.sim import Sim
@@ -81,16 +81,11 @@ def _timer_lateness_ms(samples: int) -> list[float]:
 def _publish_jitter_ms(samples: int, scene: str) -> list[float]:
     """Inter-arrival deviation from the 10 ms period of a twin process's observed states."""
     arrivals: list[float] = []
-    with tempfile.TemporaryDirectory(prefix="rtamp-bench-twin-") as tmp:
-        port = free_port()
-        router = f"tcp/127.0.0.1:{port}"
-        with Proc([PYTHON, "-m", "services.router", "--router", router], Path(tmp) / "router.log"):
-            wait_for(lambda: port_is_listening(port), timeout=15)
-            twin_args = [PYTHON, "-m", "services.twin", "--router", router, "--set", f"scene={scene}"]
-            bus_config = BusConfig(router=router)
-            with Proc(twin_args, Path(tmp) / "twin.log"), Bus(bus_config, "sim", "bench") as bus:
-                bus.subscribe(OBSERVED, lambda _m: arrivals.append(time.perf_counter()))
-                wait_for(lambda: len(arrivals) > samples + 50, timeout=120)
+    with tempfile.TemporaryDirectory(prefix="rtamp-bench-twin-") as tmp, private_router(Path(tmp)) as router:
+        twin_args = [PYTHON, "-m", "services.twin", "--router", router, "--set", f"scene={scene}"]
+        with Proc(twin_args, Path(tmp) / "twin.log"), Bus(BusConfig(router=router), "sim", "bench") as bus:
+            bus.subscribe(OBSERVED, lambda _m: arrivals.append(time.perf_counter()))
+            wait_for(lambda: len(arrivals) > samples + 50, timeout=120)
     gaps = [(b - a) * 1e3 for a, b in itertools.pairwise(arrivals)]
     return [abs(g - PERIOD_NS / 1e6) for g in gaps[:samples]]
 

@@ -14,14 +14,14 @@ import socket
 import subprocess
 import sys
 import time
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parent.parent
 """The repository root: child processes run there so ``python -m services.x`` resolves."""
 PYTHON = sys.executable
 
-__all__ = ["ROOT", "Proc", "free_port", "port_is_listening", "wait_for"]
+__all__ = ["ROOT", "Proc", "free_port", "port_is_listening", "private_router", "wait_for"]
 
 
 def free_port() -> int:
@@ -104,3 +104,18 @@ class Proc:
 
     def __exit__(self, *exc: object) -> None:
         self.stop()
+
+
+@contextlib.contextmanager
+def private_router(log_dir: Path, timeout: float = 15.0) -> Iterator[str]:
+    """A zenoh router process of its own on a free local port; yields its endpoint.
+
+    Tests and benchmarks each get one, so they never meet another run's traffic.
+    """
+    port = free_port()
+    endpoint = f"tcp/127.0.0.1:{port}"
+    with Proc([PYTHON, "-m", "services.router", "--router", endpoint], log_dir / "router.log") as proc:
+        wait_for(lambda: port_is_listening(port) or not proc.alive(), timeout=timeout)
+        if not proc.alive():
+            raise RuntimeError(f"the router on {endpoint} exited at start:\n{proc.output()}")
+        yield endpoint

@@ -7,21 +7,14 @@ from collections.abc import Iterator
 import pytest
 
 from common.bus import Bus, BusConfig
-from common.procs import Proc, free_port, port_is_listening, wait_for
+from common.procs import private_router
 
 
 @pytest.fixture
 def router(tmp_path) -> Iterator[str]:
     """Endpoint of a router process of this test's own, on a free port."""
-    port = free_port()
-    endpoint = f"tcp/127.0.0.1:{port}"
-    proc = Proc.module("services.router", "--router", endpoint, log=tmp_path / "router.log")
-    try:
-        wait_for(lambda: port_is_listening(port) or not proc.alive(), timeout=10)
-        assert proc.alive(), proc.output()
+    with private_router(tmp_path) as endpoint:
         yield endpoint
-    finally:
-        proc.stop()
 
 
 @pytest.fixture

@@ -35,7 +35,7 @@ from common.messages import (
     Vec3,
     WorldDescription,
 )
-from common.procs import Proc, free_port, port_is_listening, wait_for
+from common.procs import Proc, private_router, wait_for
 from common.topics import (
     INJECTION,
     INJECTION_RESULT,
@@ -92,20 +92,6 @@ class Stack(NamedTuple):
     answers: Answers
     twin: Proc
     planner: Proc
-
-
-@contextlib.contextmanager
-def private_router(log_dir: Path) -> Iterator[str]:
-    """A router process on a free port (like the ``router`` fixture, for a module's stack)."""
-    port = free_port()
-    endpoint = f"tcp/127.0.0.1:{port}"
-    proc = Proc.module("services.router", "--router", endpoint, log=log_dir / "router.log")
-    try:
-        wait_for(lambda: port_is_listening(port) or not proc.alive(), timeout=10)
-        assert proc.alive(), proc.output()
-        yield endpoint
-    finally:
-        proc.stop()
 
 
 def start_twin(router: str, log_dir: Path) -> Proc:
