@@ -32,6 +32,7 @@ __all__ = [
     "quat_rotate",
     "quat_to_matrix",
     "rotation_error",
+    "slerp",
 ]
 
 ArrayLike = Sequence[float] | np.ndarray
@@ -174,3 +175,15 @@ def inverse(pose: Pose) -> Pose:
     inv[:3, :3] = matrix[:3, :3].T
     inv[:3, 3] = -matrix[:3, :3].T @ matrix[:3, 3]
     return matrix_to_pose(inv)
+
+
+def slerp(a: ArrayLike, b: ArrayLike, s: float) -> np.ndarray:
+    """Spherical interpolation from unit quaternion ``a`` (s=0) to ``b`` (s=1), the short way round."""
+    a, b = np.asarray(a, dtype=float), np.asarray(b, dtype=float)
+    dot = float(a @ b)
+    if dot < 0:
+        b, dot = -b, -dot
+    if dot > 0.9995:
+        return quat_normalise(a + s * (b - a))
+    theta = np.arccos(dot)
+    return quat_normalise((np.sin((1 - s) * theta) * a + np.sin(s * theta) * b) / np.sin(theta))

@@ -27,7 +27,7 @@ from ompl import util as ou
 
 from common.messages import Pose, Quat, Vec3
 from common.robot import IkResult
-from common.robot.transforms import pose_to_arrays, quat_angle, quat_normalise
+from common.robot.transforms import pose_to_arrays, quat_angle, slerp
 from services.planner.errors import (
     GoalInCollisionError,
     IkFailedError,
@@ -38,7 +38,7 @@ from services.planner.errors import (
 )
 from services.planner.scene_model import SceneModel
 
-__all__ = ["ArmMotion", "JointPath", "slerp"]
+__all__ = ["ArmMotion", "JointPath"]
 
 DEFAULT_STEP_RAD = 0.01
 """Collision checks along a motion at least this often (largest joint change between checks)."""
@@ -247,17 +247,6 @@ def line_poses(start: Pose, goal: Pose, step_m: float, step_deg: float) -> list[
         Pose(position=Vec3(*(p0 + s * (p1 - p0))), orientation=Quat(*slerp(q0, q1, s)))
         for s in np.linspace(0.0, 1.0, count + 1)[1:]
     ]
-
-
-def slerp(a: np.ndarray, b: np.ndarray, s: float) -> np.ndarray:
-    """Spherical interpolation between unit quaternions ``(w, x, y, z)``, the short way round."""
-    dot = float(a @ b)
-    if dot < 0:
-        b, dot = -b, -dot
-    if dot > 0.9995:
-        return quat_normalise(a + s * (b - a))
-    theta = np.arccos(dot)
-    return quat_normalise((np.sin((1 - s) * theta) * a + np.sin(s * theta) * b) / np.sin(theta))
 
 
 def _state(space: ob.RealVectorStateSpace, values: np.ndarray) -> ob.State:

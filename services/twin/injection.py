@@ -10,14 +10,20 @@ touches the object (then the robot "knows" where it really is).
 
 from __future__ import annotations
 
-import math
 from dataclasses import dataclass
 
 import mujoco
 import numpy as np
 
 from common.messages import Pose
-from common.robot.transforms import pose_to_arrays, quat_conjugate, quat_mul, quat_normalise, quat_rotate
+from common.robot.transforms import (
+    pose_to_arrays,
+    quat_conjugate,
+    quat_mul,
+    quat_normalise,
+    quat_rotate,
+    slerp,
+)
 from services.twin.errors import InjectionError
 from services.twin.scenes.base import Scene
 
@@ -109,7 +115,7 @@ class ObjectMover:
                 self._write(data, name, slide.end, np.zeros(3))
                 continue
             velocity = (p1 - p0) / (slide.duration_ns * 1e-9)
-            self._write(data, name, (p0 + fraction * (p1 - p0), _slerp(q0, q1, fraction)), velocity)
+            self._write(data, name, (p0 + fraction * (p1 - p0), slerp(q0, q1, fraction)), velocity)
 
     def _write(self, data: mujoco.MjData, name: str, pose: tuple[np.ndarray, np.ndarray], velocity) -> None:
         model, body = self._model, self._model.body(name)
@@ -123,16 +129,6 @@ class ObjectMover:
         data.qpos[qpos : qpos + 3], data.qpos[qpos + 3 : qpos + 7] = position, quaternion
         if velocity is not None:
             data.qvel[dof : dof + 3], data.qvel[dof + 3 : dof + 6] = velocity, 0.0
-
-
-def _slerp(a: np.ndarray, b: np.ndarray, fraction: float) -> np.ndarray:
-    dot = float(np.dot(a, b))
-    if dot < 0.0:
-        b, dot = -b, -dot
-    if dot > 0.9995:
-        return quat_normalise(a + fraction * (b - a))
-    theta = math.acos(dot)
-    return (math.sin((1 - fraction) * theta) * a + math.sin(fraction * theta) * b) / math.sin(theta)
 
 
 class Biases:

@@ -22,6 +22,7 @@ from common.robot.transforms import (
     quat_rotate,
     quat_to_matrix,
     rotation_error,
+    slerp,
 )
 
 RNG = np.random.default_rng(7)
@@ -111,3 +112,11 @@ def test_raises_if_quaternion_is_zero() -> None:
 def test_raises_if_matrix_is_not_4x4() -> None:
     with pytest.raises(ValueError, match="4x4"):
         matrix_to_pose(np.eye(3))
+
+
+def test_slerp_runs_from_a_to_b_the_short_way_round():
+    a = quat_from_axis_angle([0, 0, 1], 0.0)
+    b = quat_from_axis_angle([0, 0, 1], np.pi / 2)
+    assert np.allclose(slerp(a, b, 0.0), a) and np.allclose(slerp(a, b, 1.0), b)
+    assert quat_angle(slerp(a, b, 0.5), quat_from_axis_angle([0, 0, 1], np.pi / 4)) < 1e-9
+    assert quat_angle(slerp(a, -b, 0.5), quat_from_axis_angle([0, 0, 1], np.pi / 4)) < 1e-9

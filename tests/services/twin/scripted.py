@@ -20,7 +20,14 @@ import numpy as np
 from common.messages import GripperTarget, Header, JointTrajectory, Pose, Quat, TrajectoryPoint, Vec3
 from common.robot import load_robot
 from common.robot.kinematics import Kinematics
-from common.robot.transforms import pose_to_arrays, quat_angle, quat_from_axis_angle, quat_mul, quat_normalise
+from common.robot.transforms import (
+    pose_to_arrays,
+    quat_angle,
+    quat_from_axis_angle,
+    quat_mul,
+    quat_normalise,
+    slerp,
+)
 from services.twin.sim import Sim
 
 H = Header(robot="sim", seq=0, stamp_ns=0)
@@ -143,7 +150,7 @@ class Script:
         count = max(1, int(np.ceil(max(distance / _SAMPLE_M, angle / _SAMPLE_RAD))))
         path, seed = [], self.q
         for s in np.linspace(0.0, 1.0, count + 1)[1:]:
-            pose = Pose(position=Vec3(*(p0 + s * (p1 - p0))), orientation=Quat(*_slerp(q0, q1, s)))
+            pose = Pose(position=Vec3(*(p0 + s * (p1 - p0))), orientation=Quat(*slerp(q0, q1, s)))
             result = self.kin.solve_ik(self.arm, pose, seed)
             assert result.success, f"no IK for {self.arm} grasp site at {pose}: {result}"
             q = np.array(result.q)
@@ -152,14 +159,3 @@ class Script:
             path.append(q)
             seed = q
         return path
-
-
-def _slerp(a: np.ndarray, b: np.ndarray, s: float) -> np.ndarray:
-    """Spherical interpolation between unit quaternions, the short way round."""
-    dot = float(a @ b)
-    if dot < 0:
-        b, dot = -b, -dot
-    if dot > 0.9995:
-        return quat_normalise(a + s * (b - a))
-    theta = np.arccos(dot)
-    return (np.sin((1 - s) * theta) * a + np.sin(s * theta) * b) / np.sin(theta)
