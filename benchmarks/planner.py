@@ -41,10 +41,10 @@ from common.messages import (
     Vec3,
     WorldDescription,
 )
-from services.planner.errors import PlannerError
+from services.planner.errors import NotApplicableError, PlannerError
 from services.planner.hybrid import HybridPlanner
 from services.planner.motion import ArmMotion
-from services.planner.policies import POLICY_NAMES, NotApplicableError, Policies
+from services.planner.policies import POLICY_NAMES, Policies
 from services.planner.scene_model import SceneModel
 from services.planner.templates import Grounding
 from services.twin.scenes import SCENES

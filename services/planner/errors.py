@@ -9,6 +9,7 @@ __all__ = [
     "MalformedFactError",
     "MalformedGoalError",
     "NoSymbolicPlanError",
+    "NotApplicableError",
     "PlannerError",
     "UnknownObjectError",
     "UnknownPredicateError",
@@ -17,6 +18,10 @@ __all__ = [
 
 class PlannerError(RtampError):
     """Root of the planner's errors."""
+
+
+class NotApplicableError(PlannerError):
+    """A reaction policy cannot answer this request; the message (the PolicyResult's reason) says why."""
 
 
 class DomainError(PlannerError):

@@ -64,10 +64,11 @@ from services.planner.errors import (
     MalformedFactError,
     MalformedGoalError,
     NoSymbolicPlanError,
+    NotApplicableError,
     PlannerError,
 )
 from services.planner.hybrid import HybridPlanner
-from services.planner.policies import POLICY_NAMES, NotApplicableError, Policies, spliced
+from services.planner.policies import POLICY_NAMES, Policies, spliced
 
 __all__ = ["Failure", "PlannerConfig", "PlannerService", "failure_of"]
 

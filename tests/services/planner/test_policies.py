@@ -29,8 +29,9 @@ from common.messages import (
     WorldDescription,
 )
 from common.robot.transforms import compose, inverse, pose_to_arrays
+from services.planner.errors import NotApplicableError
 from services.planner.hybrid import HybridPlanner
-from services.planner.policies import NotApplicableError, Policies, spliced
+from services.planner.policies import Policies, spliced
 from services.planner.timing import check_trajectory
 from tests.services.planner.conftest import H, observe
 from tests.services.planner.test_hybrid import SETTLE_S
