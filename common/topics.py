@@ -29,6 +29,7 @@ from common.messages import (
     OperatorRequest,
     Outcome,
     Plan,
+    PlanEvent,
     PlanFailure,
     PlanRequest,
     PlanUpdate,
@@ -164,6 +165,9 @@ GRIPPER_COMMAND = Topic("executor", "gripper_command", GripperCommand)
 MONITOR_COMMAND = Topic("executor", "monitor_command", MonitorCommand)
 UPDATE_RESULT = Topic("executor", "update_result", PlanUpdateResult)
 OPERATOR_REQUEST = Topic("executor", "operator_request", OperatorRequest)
+PLAN_EVENT = Topic("executor", "plan_event", PlanEvent)
+EXECUTOR_PLAN_REQUEST = Topic("executor", "plan_request", PlanRequest)
+"""In ``between_steps`` mode the executor asks the planner for a new plan when preconditions fail."""
 REACTION = Topic("reactivity", "reaction", ReactionRequest)
 MONITOR_STATUS = Topic("reactivity", "monitor_status", MonitorStatus)
 REACTION_EVENT = Topic("reactivity", "event", ReactionEvent)
@@ -193,6 +197,8 @@ TOPICS: dict[str, Topic] = {
         MONITOR_COMMAND,
         UPDATE_RESULT,
         OPERATOR_REQUEST,
+        PLAN_EVENT,
+        EXECUTOR_PLAN_REQUEST,
         REACTION,
         MONITOR_STATUS,
         REACTION_EVENT,

@@ -16,6 +16,7 @@ __all__ = [
     "JointTrajectorySegment",
     "OperatorAnswer",
     "OperatorRequest",
+    "PlanEvent",
     "PlanUpdateResult",
     "StepEvent",
     "TickAck",
@@ -46,6 +47,18 @@ class ExpectedState(msgspec.Struct, frozen=True):
     commanded_ee: dict[str, Pose] = {}
     mode: Literal["open_loop", "between_steps", "reactive"] = "reactive"
     holding: bool = False
+
+
+class PlanEvent(msgspec.Struct, frozen=True):
+    """The executor took a plan on, refused it (``reason`` says what is wrong), finished it, or
+    stopped it (aborted by an operator, failed, or preempted by another plan)."""
+
+    header: Header
+    plan_id: str
+    revision: NonNegInt
+    event: Literal["accepted", "refused", "finished", "aborted", "failed", "preempted"]
+    reason: str = ""
+    request_id: str = ""
 
 
 class StepEvent(msgspec.Struct, frozen=True):
