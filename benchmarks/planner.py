@@ -2,19 +2,28 @@
 and the reaction policies against the full plan.
 
 Every scene starts as the planner's tests start it: the real twin scene,
-seed 0, noise off, observed once. The full plan is timed ``reps`` times per
-scene (median); its symbolic part (derived facts and Fast Downward, and Fast
-Downward alone) is timed on the same inputs in the same rounds, and the
-geometric part is the full time less the symbolic one. IK is timed on targets
-known to be reachable (FK of random joint values within limits). Collision
-checks are counted at random configurations of both arms in each scene and at
-home. A transit (:meth:`ArmMotion.plan`) to random collision-free goals is
-timed whole and inside OMPL (the search and simplification), the rest being
-the planner's own start/goal checks and dense re-check; every grounding the
-planner makes times OMPL the same way, so the full plan and each policy report
-the OMPL time inside them too. The policies answer a request at the plan's
-first step after the scene's grasped object moved (the same request for all
-three), each timed ``reps`` times, beside its target and the scene's full plan.
+seed 0, noise off, observed once, with the goal the scene asks for
+(:func:`~services.twin.scenes.scene_goal`). The full plan is timed ``reps``
+times per scene (median); its symbolic part (derived facts and Fast Downward,
+and Fast Downward alone) is timed on the same inputs in the same rounds, and
+the geometric part is the full time less the symbolic one. IK is timed on
+targets known to be reachable (FK of random joint values within limits).
+Collision checks are counted at random configurations of both arms in each
+scene and at home. A transit (:meth:`ArmMotion.plan`) to random
+collision-free goals is timed whole and inside OMPL (the search and
+simplification, :attr:`ArmMotion.search_s`), the rest being the planner's own
+start/goal checks and dense re-check; the OMPL time of every motion of the
+groundings the planner makes during a call is added up the same way, so the
+full plan and each policy report the OMPL time inside them too.
+
+The policies answer where the in-hand monitor would ask them: the plan's first
+action (which grasps an object) runs in the twin, the object then slips
+:data:`IN_HAND_MM` in the hand (``ObjectInHandOffset``, hand frame), and each
+policy is asked at the first step of the second action with the trigger the
+``in_hand`` monitor fills (observed and expected world poses of the object,
+expected = observed hand · planned in-hand transform, their offset, and the
+object and hand bound), each timed ``reps`` times, beside its target and the
+scene's full plan.
 """
 
 from __future__ import annotations
@@ -31,7 +40,7 @@ from benchmarks.bus import _beside, _percentile
 from common.messages import (
     Fact,
     Header,
-    MoveObject,
+    ObjectInHandOffset,
     ObservedState,
     Plan,
     Pose,
@@ -41,75 +50,55 @@ from common.messages import (
     Vec3,
     WorldDescription,
 )
+from common.robot.transforms import compose
 from services.planner.errors import NotApplicableError, PlannerError
 from services.planner.hybrid import HybridPlanner
 from services.planner.motion import ArmMotion
 from services.planner.policies import POLICY_NAMES, Policies
 from services.planner.scene_model import SceneModel
 from services.planner.templates import Grounding
+from services.reactivity.geometry import offset
 from services.twin.scenes import SCENES
 from services.twin.sim import Sim
 
-__all__ = ["GOALS", "run", "table_rows"]
+__all__ = ["run", "table_rows"]
 
 H = Header(robot="sim", seq=0, stamp_ns=0)
-GOALS = {
-    "pour": [Fact("poured", ("container", "target"))],
-    "coaster": [Fact("on", ("bottle", "coaster"))],
-    "coaster_handover": [Fact("on", ("bottle", "coaster"))],
-    "plug": [Fact("disconnected", ("plug",))],
-}
-"""Each scene's task as a goal (the paper's tasks; the planner's tests use the same)."""
 TARGETS_MS = {"geom.adapt": 10.0, "geom.replan": 300.0, "symb.replan": 2000.0}
 """Median time each policy must stay under (issue 5)."""
 TRANSIT_BUDGET_S = 1.0
 """Longest OMPL search of one benchmark transit."""
-MOVED = {"pour": "container", "coaster": "bottle", "coaster_handover": "bottle", "plug": "plug"}
-"""The object each scene's first action grasps: the one moved before the policies answer."""
-MOVE_MM = (20, 10, 0)
-MOVE = Vec3(*(v / 1000 for v in MOVE_MM))
+IN_HAND_MM = (0, 0, 20)
+"""How far the grasped object slips in the hand (hand frame) before the policies answer."""
+SETTLE_S = 0.1
+"""Physics run after each step of the first action, as the planner's tests run it."""
+SLIP_STEPS = 100
+"""Physics steps after the slip, so the observed state shows the object where it slipped to."""
 PLAN_ID = {"header": H, "plan_id": "bench"}
 
 
-class _Clock:
-    """Seconds spent in OMPL by every motion that shares this clock."""
+class _Recorded(HybridPlanner):
+    """A :class:`HybridPlanner` that keeps the groundings it made since :meth:`forget`.
 
-    def __init__(self) -> None:
-        self.ompl_s = 0.0
-
-    def ms_since(self, mark_s: float) -> float:
-        return (self.ompl_s - mark_s) * 1e3
-
-
-class _TimedMotion(ArmMotion):
-    """An :class:`ArmMotion` that adds the time it spends in OMPL (search and simplify) to ``clock``."""
-
-    def __init__(self, scene: SceneModel, arm: str, clock: _Clock, *, seed: int) -> None:
-        super().__init__(scene, arm, seed=seed)
-        self.clock = clock
-
-    def _search(self, *args: Any) -> np.ndarray:
-        started = time.perf_counter()
-        try:
-            return super()._search(*args)
-        finally:
-            self.clock.ompl_s += time.perf_counter() - started
-
-
-class _TimedPlanner(HybridPlanner):
-    """A :class:`HybridPlanner` whose groundings time OMPL on ``clock``: the policies use them too."""
+    The policies ground through the same planner, so the OMPL time of a whole
+    call (plan or policy) is the ``search_s`` of those groundings' motions.
+    """
 
     def __init__(self) -> None:
         super().__init__()
-        self.clock = _Clock()
+        self.made: list[Grounding] = []
 
     def grounding(self, observed: ObservedState, world: WorldDescription, facts: list[Fact]) -> Grounding:
-        grounding = super().grounding(observed, world, facts)
-        grounding.motions = {
-            arm: _TimedMotion(grounding.scene, arm, self.clock, seed=motion.seed)
-            for arm, motion in grounding.motions.items()
-        }
-        return grounding
+        made = super().grounding(observed, world, facts)
+        self.made.append(made)
+        return made
+
+    def forget(self) -> None:
+        self.made.clear()
+
+    def ompl_s(self) -> float:
+        """Seconds in OMPL of every motion of the groundings made since :meth:`forget`."""
+        return sum(motion.search_s for grounding in self.made for motion in grounding.motions.values())
 
 
 class _Timed(NamedTuple):
@@ -119,11 +108,13 @@ class _Timed(NamedTuple):
     ompl_ms: float
 
 
-def _timed(planner: _TimedPlanner, fn: Callable[..., object], *args: Any, **kwargs: Any) -> _Timed:
-    """``fn(*args, **kwargs)`` timed, with the OMPL time ``planner``'s motions spent inside it."""
-    mark, started = planner.clock.ompl_s, time.perf_counter()
+def _timed(planner: _Recorded, fn: Callable[..., object], *args: Any, **kwargs: Any) -> _Timed:
+    """``fn(*args, **kwargs)`` timed, with the OMPL time of the groundings ``planner`` made inside it."""
+    planner.forget()
+    started = time.perf_counter()
     fn(*args, **kwargs)
-    return _Timed((time.perf_counter() - started) * 1e3, planner.clock.ms_since(mark))
+    ms = (time.perf_counter() - started) * 1e3
+    return _Timed(ms, planner.ompl_s() * 1e3)
 
 
 def _start(scene: str) -> Sim:
@@ -134,7 +125,7 @@ def _start(scene: str) -> Sim:
 
 
 def _plan_times(
-    planner: _TimedPlanner, observed: ObservedState, world: WorldDescription, goal: list[Fact], reps: int
+    planner: _Recorded, observed: ObservedState, world: WorldDescription, goal: list[Fact], reps: int
 ) -> tuple[dict[str, Any], Plan]:
     """Median full plan, its symbolic part, Fast Downward alone and OMPL inside (ms); the plan."""
     facts, _ = planner.task.derived_facts(observed, world)
@@ -215,16 +206,21 @@ def _free_goal(grounding: Grounding, motion: ArmMotion, rng: np.random.Generator
             return goal
 
 
-def _transits(
-    planner: _TimedPlanner, grounding: Grounding, count: int, rng: np.random.Generator
-) -> dict[str, Any]:
+def _transit(motion: ArmMotion, q: np.ndarray, goal: np.ndarray) -> _Timed:
+    """One :meth:`ArmMotion.plan` timed whole and inside OMPL (its ``search_s`` during the call)."""
+    mark, started = motion.search_s, time.perf_counter()
+    motion.plan(q, goal, budget_s=TRANSIT_BUDGET_S)
+    return _Timed((time.perf_counter() - started) * 1e3, (motion.search_s - mark) * 1e3)
+
+
+def _transits(grounding: Grounding, count: int, rng: np.random.Generator) -> dict[str, Any]:
     """ArmMotion.plan from the start to random free goals: whole call vs OMPL inside (median ms)."""
     times, failed = [], 0
     for k in range(count):
         motion = grounding.motions[sorted(grounding.motions)[k % len(grounding.motions)]]
         goal = _free_goal(grounding, motion, rng)
         try:
-            times.append(_timed(planner, motion.plan, grounding.q, goal, budget_s=TRANSIT_BUDGET_S))
+            times.append(_transit(motion, grounding.q, goal))
         except PlannerError:
             failed += 1
     if not times:
@@ -239,25 +235,65 @@ def _transits(
     }
 
 
-def _request(policy: str, plan: Plan, moved: str) -> ReactionRequest:
-    """A request for ``policy`` at the plan's first step, stating the object's offset."""
-    action = plan.actions[0]
-    trigger = Trigger("bench", "bench", offsets={moved: Pose(position=MOVE)})
+def _run_first_action(sim: Sim, plan: Plan) -> None:
+    """Send the first action's steps to the twin in order and step the physics through each."""
+    for step in plan.actions[0].steps:
+        if step.trajectory is not None:
+            sim.command_trajectory(sim.time_ns, step.trajectory)
+        if step.gripper is not None:
+            sim.command_gripper(sim.time_ns, step.gripper)
+        sim.step(round((step.duration_ns + SETTLE_S * 1e9) / sim.dt_ns))
+
+
+def _grasped(plan: Plan) -> tuple[str, str]:
+    """The object the plan's first action binds to a hand, and that hand."""
+    binds = {name: hand for step in plan.actions[0].steps for name, hand in step.binds.items()}
+    if len(binds) != 1:
+        raise ValueError(f"plan {plan.plan_id!r}: its first action should grasp one object, binds {binds}")
+    return next(iter(binds.items()))
+
+
+def _in_hand_trigger(plan: Plan, observed: ObservedState, name: str, hand: str) -> Trigger:
+    """The trigger the ``in_hand`` monitor sends for ``name`` in ``hand`` at the second action's start."""
+    planned_in_hand = plan.actions[1].steps[0].expected_in_hand[name]
+    seen = observed.objects[name]
+    expected = compose(observed.end_effectors[hand], planned_in_hand)
+    return Trigger(
+        "in_hand",
+        f"bench-{name}",
+        bindings={"object": name, "hand": hand},
+        observed={name: seen},
+        expected={name: expected},
+        offsets={name: offset(seen, expected)},
+    )
+
+
+def _request(policy: str, plan: Plan, trigger: Trigger) -> ReactionRequest:
+    """A request for ``policy`` at the first step of the plan's second action."""
+    action = plan.actions[1]
     return ReactionRequest(
         H, f"bench-{policy}", policy, plan.plan_id, plan.revision, action.id, action.steps[0].id, [trigger]
     )
 
 
-def _scene_policies(
-    planner: _TimedPlanner, sim: Sim, plan: Plan, plan_ms: float, reps: int
-) -> dict[str, dict[str, Any]]:
-    """Each policy's median time (ms) once the scene's grasped object moved, beside the full plan."""
-    moved = MOVED[sim.scene_name]
-    sim.inject(MoveObject(moved, delta=MOVE))
+def _slipped(sim: Sim, plan: Plan) -> tuple[ObservedState, WorldDescription, Trigger]:
+    """The twin after the plan's first action ran and the grasped object slipped in the hand."""
+    name, hand = _grasped(plan)
+    _run_first_action(sim, plan)
+    sim.inject(ObjectInHandOffset(name, Pose(position=Vec3(*(v / 1000 for v in IN_HAND_MM)))))
+    sim.step(SLIP_STEPS)
     observed, world = sim.observe(H), sim.world(H)
+    return observed, world, _in_hand_trigger(plan, observed, name, hand)
+
+
+def _scene_policies(
+    planner: _Recorded, sim: Sim, plan: Plan, plan_ms: float, reps: int
+) -> dict[str, dict[str, Any]]:
+    """Each policy's median time (ms) once the grasped object slipped in the hand, beside the full plan."""
+    observed, world, trigger = _slipped(sim, plan)
     policies, figures = Policies(planner), {}
     for name in POLICY_NAMES:
-        request = _request(name, plan, moved)
+        request = _request(name, plan, trigger)
         try:
             times = [_timed(planner, policies.answer, request, plan, observed, world) for _ in range(reps)]
         except NotApplicableError as error:
@@ -275,7 +311,11 @@ def _scene_policies(
 def _policies(per_scene: dict[str, dict[str, dict[str, Any]]]) -> dict[str, Any]:
     """Per policy: the median over every scene it answered, beside its target and the full plans."""
     figures: dict[str, Any] = {
-        "request": f"{MOVE_MM} mm offset of the grasped object at the first step of the plan",
+        "request": (
+            f"{IN_HAND_MM} mm in-hand slip (hand frame) of the object the plan's first action grasped, "
+            "after that action ran in the twin; asked at the second action's first step with the "
+            "in_hand monitor's trigger (observed, expected = hand · planned grasp, their offset)"
+        ),
     }
     for name in POLICY_NAMES:
         scenes = {scene: policies[name] for scene, policies in per_scene.items()}
@@ -294,16 +334,16 @@ def _policies(per_scene: dict[str, dict[str, dict[str, Any]]]) -> dict[str, Any]
 def run(reps: int = 5, ik_samples: int = 200, checks: int = 2000, transits: int = 10) -> dict[str, Any]:
     """Every planner benchmark once: figures per scene, arm and policy, beside a baseline or target."""
     rng = np.random.default_rng(0)
-    planner = _TimedPlanner()
+    planner = _Recorded()
     plans, collisions, ompl, policies = {}, {}, {}, {}
     for scene in SCENES:
         sim = _start(scene)
-        observed, world = sim.observe(H), sim.world(H)
-        plans[scene], plan = _plan_times(planner, observed, world, GOALS[scene], reps)
-        facts = planner.task.plan(observed, world, GOALS[scene]).facts
+        observed, world, goal = sim.observe(H), sim.world(H), list(sim.scene.goal)
+        plans[scene], plan = _plan_times(planner, observed, world, goal, reps)
+        facts = planner.task.plan(observed, world, goal).facts
         grounding = planner.grounding(observed, world, facts)
         collisions[scene] = _collisions(grounding, checks, rng)
-        ompl[scene] = _transits(planner, grounding, transits, rng)
+        ompl[scene] = _transits(grounding, transits, rng)
         policies[scene] = _scene_policies(planner, sim, plan, plans[scene]["median_ms"], reps)
     arms = planner.kinematics.description.arms
     return {

@@ -17,6 +17,7 @@ from common.messages.base import Fact, Finite, Header, NonNegInt, Pose
 
 __all__ = [
     "Action",
+    "FailureLayer",
     "GripperTarget",
     "JointTrajectory",
     "Plan",
@@ -28,6 +29,8 @@ __all__ = [
 ]
 
 Revision = Annotated[int, msgspec.Meta(ge=0)]
+FailureLayer = Literal["input", "symbolic", "geometric", "internal"]
+"""Where a plan request failed: the request itself, the task layer, the motions, or a fault of the planner."""
 
 
 class TrajectoryPoint(msgspec.Struct, frozen=True, array_like=True):
@@ -119,11 +122,18 @@ class PlanRequest(msgspec.Struct, frozen=True):
 
 
 class PlanFailure(msgspec.Struct, frozen=True):
-    """The planner's answer when no plan exists: which layer failed and why."""
+    """The planner's answer when no plan exists: which layer failed and why.
+
+    ``input``: the request cannot be planned as asked (malformed goal, another
+    robot or scene, no twin heard); ``symbolic``: no action sequence reaches the
+    goal; ``geometric``: ``failed_step`` of ``failed_action`` has no valid
+    motion; ``internal``: the planner itself failed unexpectedly (the reason
+    names the exception; the planner's log has the traceback).
+    """
 
     header: Header
     request_id: str
-    layer: Literal["symbolic", "geometric", "input"]
+    layer: FailureLayer
     reason: str
     failed_action: str = ""
     failed_step: str = ""

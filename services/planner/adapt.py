@@ -1,15 +1,53 @@
-"""geom.adapt: the remaining end-effector path moved by the observed offset, re-solved by IK, no search."""
+"""geom.adapt: the rest of the plan's end-effector path moved to fit what the triggers saw, by IK, no search.
+
+The deviations a request states become one *correction* of the hand's poses,
+``hand' = left · hand · right`` (world poses):
+
+- an object that slipped in the moving hand gives ``right = X_planned · X_observed⁻¹``
+  (hand frame), so the object follows its planned path while the hand holds it,
+  and the hand goes on moving relative to that path until the action that
+  releases it ends;
+- a free object that is not where the plan expects it (a coaster moved) gives
+  ``left = T_observed · T_expected⁻¹`` (world frame), applied to the steps of
+  actions that take that object as an argument: the hand follows the object.
+
+Each step of the arm is resampled (every :data:`ADAPT_STEP_RAD` of the largest
+joint change), every sample's grasp-site pose corrected and solved by IK seeded
+with the sample before (carrying its joint offset, so one or two iterations
+suffice), re-timed and re-checked densely along the curve the twin follows.
+Where the correction changes between steps (the first adapted step, a support
+object appearing among an action's arguments), the step blends from the old
+correction to the new one over its length, so the command never jumps. Once
+no correction is left (the object was put down and the next motion is a
+transit home) that step blends back onto the old joint path in joint space and
+the plan after it is kept as it was. Contacts a template allows on purpose (open
+jaws around an object before a grasp) are not allowed again, so a corrected
+reach into a grasp is not applicable: that is geom.replan's.
+"""
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+from functools import cached_property
 from itertools import pairwise
 
 import msgspec
 import numpy as np
 
 from common.messages import Action, JointTrajectory, Pose, Step, Trigger
-from common.robot.transforms import pose_from_arrays, pose_to_arrays
+from common.robot.transforms import (
+    compose,
+    inverse,
+    matrix_to_pose,
+    pose_from_arrays,
+    pose_to_arrays,
+    pose_to_matrix,
+    quat_angle,
+    quat_conjugate,
+    quat_mul,
+    slerp,
+)
 from services.planner.errors import (
     GeometryError,
     IkFailedError,
@@ -21,107 +59,256 @@ from services.planner.motion import MAX_IK_JUMP_RAD
 from services.planner.templates import Grounding
 from services.planner.timing import check_trajectory, time_parameterise
 
-__all__ = ["adapted"]
+__all__ = ["ADAPT_STEP_RAD", "Correction", "adapted"]
 
-ADAPT_STEP_RAD = 0.05
-"""The planned path is resampled this finely (largest joint change) before it is shifted."""
+ADAPT_STEP_RAD = 0.12
+"""The planned path is resampled this finely (largest joint change) before it is corrected."""
+CHECK_STEP_RAD = 0.04
+"""The corrected curve is checked for collisions this finely: twice the planner's 0.01 rad, as it stays
+within centimetres of a path that was checked at that resolution."""
+IDENTITY = Pose()
+
+
+@dataclass(frozen=True)
+class Correction:
+    """``hand' = left · hand · right``: a world-frame move of the hand, and a move in its own frame."""
+
+    left: Pose = IDENTITY
+    right: Pose = IDENTITY
+
+    def apply(self, hand: Pose) -> Pose:
+        return matrix_to_pose(self._left @ pose_to_matrix(hand) @ self._right)
+
+    @cached_property
+    def _left(self) -> np.ndarray:
+        return pose_to_matrix(self.left)
+
+    @cached_property
+    def _right(self) -> np.ndarray:
+        return pose_to_matrix(self.right)
+
+    def towards(self, other: Correction, s: float) -> Correction:
+        """The correction ``s`` of the way (0..1) from this one to ``other``."""
+        return Correction(_between(self.left, other.left, s), _between(self.right, other.right, s))
+
+    @property
+    def is_identity(self) -> bool:
+        return _is_identity(self.left) and _is_identity(self.right)
 
 
 def adapted(
     grounding: Grounding, actions: Sequence[Action], first: int, triggers: Sequence[Trigger]
 ) -> list[Action]:
-    """``actions`` (the current one from step ``first`` on) with the path shifted, or NotApplicableError."""
-    action = actions[0]
-    arm = action.steps[first].arm
-    delta = _hand_shift(triggers, grounding, arm)
-    shifted = _Shifter(grounding, arm, delta)
-    steps = []
-    for step in action.steps[first:]:
-        try:
-            steps.append(shifted.step(step))
-        except GeometryError as error:
-            raise NotApplicableError(f"geom.adapt: step {step.id} shifted by {_mm(delta)}: {error}") from None
-    return [msgspec.structs.replace(action, steps=steps), *actions[1:]]
+    """``actions`` (the current one from step ``first`` on) with the hand's path corrected.
+
+    Raises :class:`NotApplicableError` saying which step could not be corrected and why.
+    """
+    arm = actions[0].steps[first].arm
+    deviations = _Deviations.of(triggers, grounding, arm, actions[0].steps[first])
+    walk = _Walk(grounding, arm, deviations)
+    out: list[Action] = []
+    for i, action in enumerate(actions):
+        out.append(
+            msgspec.structs.replace(action, steps=walk.action(action, action.steps[first if i == 0 else 0 :]))
+        )
+        if walk.rejoined:
+            return [*out, *actions[i + 1 :]]
+    return out
 
 
-class _Shifter:
-    """Re-solves one arm's planned steps along its end-effector path moved by ``delta`` (world, m)."""
+@dataclass(frozen=True)
+class _Deviations:
+    """What the triggers saw, as corrections: the held object's (``right``), and each free object's."""
 
-    def __init__(self, grounding: Grounding, arm: str, delta: np.ndarray) -> None:
-        self.g, self.arm, self.delta = grounding, arm, delta
+    held: str
+    right: Pose
+    free: Mapping[str, Pose]
+    observed: Mapping[str, Pose]
+
+    @classmethod
+    def of(cls, triggers: Sequence[Trigger], g: Grounding, arm: str, step: Step) -> _Deviations:
+        names = sorted({n for t in triggers for n in (*t.offsets, *t.observed) if n in g.objects})
+        held, right, free, observed = "", IDENTITY, {}, {}
+        for name in names:
+            if g.in_hand.get(name, ("",))[0] == arm:
+                planned = step.expected_in_hand.get(name) or _planned_in_hand(triggers, g, arm, name)
+                held, right = name, compose(planned, inverse(g.in_hand[name][1]))
+            elif name in g.poses:
+                observed[name] = g.poses[name]
+                free[name] = compose(g.poses[name], inverse(_expected(triggers, name, g.poses[name])))
+        if not held and not free:
+            raise NotApplicableError(
+                f"geom.adapt needs the offset of an object in the {arm} hand or of a free object, and no "
+                f"trigger of the request states one (objects named: {', '.join(names) or 'none'})"
+            )
+        return cls(held, right, free, observed)
+
+    def left_for(self, action: Action) -> Pose:
+        """The world-frame correction of ``action``: its free argument's, if one deviated."""
+        moved = [self.free[name] for name in action.args.values() if name in self.free]
+        if len(moved) > 1 and not _close(moved[0], moved[1]):
+            raise NotApplicableError(
+                f"geom.adapt: {action.id} takes two objects that moved differently; that needs a replan"
+            )
+        return moved[0] if moved else IDENTITY
+
+
+class _Walk:
+    """Corrects one arm's steps in plan order, keeping the grounding's state (joints, holds) in step."""
+
+    def __init__(self, grounding: Grounding, arm: str, deviations: _Deviations) -> None:
+        self.g, self.arm, self.dev = grounding, arm, deviations
         self.motion = grounding.motions[arm]
         self.kin = grounding.scene.kin
+        self.now = Correction()
+        self.rejoined = False
+        self.started = False
+        self.placed: dict[str, Pose] = {}
+        """Objects this hand put down while corrected, and the left correction they were put down with."""
 
-    def step(self, step: Step) -> Step:
-        """``step`` with its trajectory (when it is this arm's) shifted, and what it expects moved with it.
+    def action(self, action: Action, steps: Sequence[Step]) -> list[Step]:
+        left = self.dev.left_for(action)
+        released = False
+        out = []
+        for k, step in enumerate(steps):
+            if self.rejoined:
+                return [*out, *steps[k:]]
+            holding = self.dev.held in self.g.in_hand and self.g.in_hand[self.dev.held][0] == self.arm
+            right = self.dev.right if holding or (released and self.dev.held) else IDENTITY
+            try:
+                out.append(self._step(step, Correction(left, right)))
+            except GeometryError as error:
+                raise NotApplicableError(f"geom.adapt: step {step.id} corrected: {error}") from None
+            released |= self.dev.held in step.releases
+        return out
 
-        What the step grasps or releases changes the scene for the steps after it, as in the plan.
-        """
+    def _step(self, step: Step, target: Correction) -> Step:
         if step.arm != self.arm:
-            return step
-        notes = {"commanded_ee": {**step.commanded_ee, self.arm: self._moved(step.commanded_ee[self.arm])}}
+            return self._other_arm(step)
+        notes: dict = {}
         if step.trajectory is not None:
-            trajectory = self._retimed(self._solved(step))
+            if target.is_identity and self.started and not self.now.is_identity:
+                path, self.rejoined = self._rejoined(step.trajectory), True
+            else:
+                path = self._solved(step.trajectory, target)
+            trajectory = self._retimed(path)
             notes |= {"trajectory": trajectory, "duration_ns": trajectory.points[-1].t_ns}
-        notes["expected_in_hand"] = self._in_hand(step)
+            self.now, self.started = target, True
+        end = self.now if not self.rejoined else Correction()
+        notes["commanded_ee"] = {**step.commanded_ee, self.arm: end.apply(step.commanded_ee[self.arm])}
+        notes["expected_in_hand"] = {
+            name: self.g.in_hand[name][1] if name == self.dev.held and name in self.g.in_hand else pose
+            for name, pose in step.expected_in_hand.items()
+        }
         for name, arm in step.binds.items():
             self.g.hold(name, arm)
         for name in step.releases:
             self.g.let_go(name, self.g.pose_of(name))
+            self.placed[name] = self.now.left
+        notes["expected_objects"] = {
+            name: self._expected(name, pose) for name, pose in step.expected_objects.items()
+        }
         return msgspec.structs.replace(step, **notes)
 
-    def _solved(self, step: Step) -> np.ndarray:
-        """IK of every shifted sample in turn, seeded with the one before; starts at the present joints."""
+    def _expected(self, name: str, planned: Pose) -> Pose:
+        """Where ``name`` now stands for the plan: a moved object where it was seen, one this hand put
+        down while following a moved object moved with it."""
+        if name in self.dev.observed:
+            return self.dev.observed[name]
+        if name in self.placed:
+            return compose(self.placed[name], planned)
+        return planned
+
+    def _other_arm(self, step: Step) -> Step:
+        """The other arm's step as planned, checked against this arm where the correction put it."""
+        if step.trajectory is None:
+            return step
+        motion = self.g.motions[step.arm]
+        if not self.now.is_identity:
+            check = check_trajectory(step.trajectory, self.g.limits, self.g.scene, self.g.q)
+            if check.collision is not None:
+                raise PathInCollisionError(
+                    f"{step.arm} arm's planned {step.kind} collides with the corrected {self.arm} arm: "
+                    f"{check.collision}",
+                    [check.collision],
+                    -1,
+                )
+        self.g.q = motion.full(self.g.q, step.trajectory.points[-1].positions)
+        return step
+
+    def _solved(self, trajectory: JointTrajectory, target: Correction) -> np.ndarray:
+        """IK of every corrected sample in turn, from the present joints, blending ``now`` into ``target``."""
+        samples = _resampled(trajectory.points)
+        same = (self.now.left, self.now.right) == (target.left, target.right)
         path = [self.motion.arm_q(self.g.q)]
-        for k, q in enumerate(_resampled(step.trajectory.points), 1):
-            pose = self._moved(self.kin.fk(self.arm, q))
-            result = self.kin.solve_ik(self.arm, pose, path[-1], restarts=0)
-            jump = float(np.abs(np.asarray(result.q) - path[-1]).max())
+        carried = path[0] - np.asarray(trajectory.points[0].positions)
+        previous = np.asarray(trajectory.points[0].positions)
+        for k, q in enumerate(samples, 1):
+            correction = target if same else self.now.towards(target, k / len(samples))
+            pose = correction.apply(self.kin.fk(self.arm, q))
+            result = self.kin.solve_ik(self.arm, pose, q + carried, restarts=0)
+            solved = np.asarray(result.q)
+            jump = float(np.abs(solved - path[-1] - (q - previous)).max())
             if not result.success or jump > MAX_IK_JUMP_RAD:
                 why = f"a jump of {jump:.2f} rad" if result.success else "no solution"
-                raise IkFailedError(f"{self.arm} arm: IK along the shifted path at sample {k}: {why}", k)
-            path.append(np.asarray(result.q))
+                raise IkFailedError(f"{self.arm} arm: IK along the corrected path at sample {k}: {why}", k)
+            path.append(solved)
+            carried, previous = solved - q, q
         return np.array(path)
+
+    def _rejoined(self, trajectory: JointTrajectory) -> np.ndarray:
+        """The planned joint path with the present joint offset fading out along it: it ends as planned."""
+        planned = np.array([p.positions for p in trajectory.points])
+        offset = self.motion.arm_q(self.g.q) - planned[0]
+        lengths = np.concatenate([[0.0], np.cumsum(np.abs(np.diff(planned, axis=0)).max(axis=1))])
+        fade = 1.0 - lengths / lengths[-1] if lengths[-1] > 0 else np.zeros(len(planned))
+        return planned + fade[:, None] * offset
 
     def _retimed(self, path: np.ndarray) -> JointTrajectory:
         """The path timed and checked densely along the curve the twin follows; the arm ends there."""
         trajectory = time_parameterise(self.motion.joint_names, path, self.g.limits)
-        check = check_trajectory(trajectory, self.g.limits, self.g.scene, self.g.q)
+        check = check_trajectory(trajectory, self.g.limits, self.g.scene, self.g.q, step_rad=CHECK_STEP_RAD)
         if check.collision is not None:
             raise PathInCollisionError(
-                f"{self.arm} arm: the shifted path collides: {check.collision}", [check.collision], -1
+                f"{self.arm} arm: the corrected path collides: {check.collision}", [check.collision], -1
             )
         if not check.ok:
             raise TimingError(
-                f"{self.arm} arm: the shifted path exceeds its limits (velocity x{check.velocity_ratio:.2f}, "
-                f"acceleration x{check.acceleration_ratio:.2f})"
+                f"{self.arm} arm: the corrected path exceeds its limits (velocity "
+                f"x{check.velocity_ratio:.2f}, acceleration x{check.acceleration_ratio:.2f})"
             )
         self.g.q = self.motion.full(self.g.q, path[-1])
         return trajectory
 
-    def _in_hand(self, step: Step) -> dict[str, Pose]:
-        """Held objects where the observation puts them in the hand (the offset stays; the hand moved)."""
-        return {
-            name: self.g.in_hand[name][1] if name in self.g.in_hand else transform
-            for name, transform in step.expected_in_hand.items()
-        }
 
-    def _moved(self, pose: Pose) -> Pose:
-        position, quat = pose_to_arrays(pose)
-        return pose_from_arrays(position + self.delta, quat)
+def _planned_in_hand(triggers: Sequence[Trigger], g: Grounding, arm: str, name: str) -> Pose:
+    """The planned grasp of ``name`` from the trigger's expected pose (world, at the observed hand)."""
+    expected = _expected(triggers, name, g.pose_of(name))
+    return compose(inverse(g.site(arm)), expected)
 
 
-def _hand_shift(triggers: Sequence[Trigger], grounding: Grounding, arm: str) -> np.ndarray:
-    """How far the hand moves (world, m): against an offset of what it holds, with one of a free object."""
-    offsets = {name: pose for trigger in triggers for name, pose in trigger.offsets.items()}
-    if not offsets:
-        raise NotApplicableError(
-            "geom.adapt needs an object offset, and no trigger of the request states one"
-        )
-    name, offset = next(iter(offsets.items()))
-    d = pose_to_arrays(offset)[0]
-    held = grounding.in_hand.get(name, ("", None))[0]
-    return -d if held == arm else d
+def _expected(triggers: Sequence[Trigger], name: str, observed: Pose) -> Pose:
+    """Where the plan expected ``name`` (world): a trigger's expected pose, or observed less its offset."""
+    for trigger in triggers:
+        if name in trigger.expected:
+            return trigger.expected[name]
+    offset = next(t.offsets[name] for t in triggers if name in t.offsets)
+    (p, q), (dp, dq) = pose_to_arrays(observed), pose_to_arrays(offset)
+    return pose_from_arrays(p - dp, quat_mul(quat_conjugate(dq), q))
+
+
+def _between(a: Pose, b: Pose, s: float) -> Pose:
+    (pa, qa), (pb, qb) = pose_to_arrays(a), pose_to_arrays(b)
+    return pose_from_arrays(pa + s * (pb - pa), slerp(qa, qb, s))
+
+
+def _is_identity(pose: Pose, metres: float = 1e-9, radians: float = 1e-9) -> bool:
+    return _close(pose, IDENTITY, metres, radians)
+
+
+def _close(a: Pose, b: Pose, metres: float = 1e-3, radians: float = 1e-2) -> bool:
+    (pa, qa), (pb, qb) = pose_to_arrays(a), pose_to_arrays(b)
+    return float(np.linalg.norm(pa - pb)) <= metres and quat_angle(qa, qb) <= radians
 
 
 def _resampled(points: Sequence) -> list[np.ndarray]:
@@ -132,7 +319,3 @@ def _resampled(points: Sequence) -> list[np.ndarray]:
         count = max(1, int(np.ceil(np.abs(b - a).max() / ADAPT_STEP_RAD)))
         samples += [a + s * (b - a) for s in np.linspace(0.0, 1.0, count + 1)[1:]]
     return samples
-
-
-def _mm(delta: np.ndarray) -> str:
-    return "(" + ", ".join(f"{v * 1000:.0f}" for v in delta) + ") mm"

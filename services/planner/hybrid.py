@@ -15,7 +15,6 @@ from __future__ import annotations
 import msgspec
 
 from common.messages import (
-    Action,
     Fact,
     Header,
     ObjectDescription,
@@ -25,10 +24,10 @@ from common.messages import (
     WorldDescription,
 )
 from common.robot import Kinematics, load_robot
-from services.planner.errors import GeometryError, GroundingError
 from services.planner.scene_model import SceneModel
-from services.planner.symbolic import GroundAction, SymbolicPlan, TaskPlanner
-from services.planner.templates import Grounding, TemplateParams, load_template_params, template_for
+from services.planner.symbolic import SymbolicPlan, TaskPlanner
+from services.planner.templates import Grounding, TemplateParams, load_template_params
+from services.planner.templates.actions import ground
 
 __all__ = ["HybridPlanner"]
 
@@ -75,7 +74,7 @@ class HybridPlanner:
         symbolic = self.task.plan(observed, world, goal)
         self.last_symbolic = symbolic
         grounding = self.grounding(observed, world, symbolic.facts)
-        actions = [self._ground(grounding, f"a{i}", a) for i, a in enumerate(symbolic.actions)]
+        actions = [ground(grounding, a.to_action(f"a{i}")) for i, a in enumerate(symbolic.actions)]
         return Plan(header, plan_id, 0, list(goal), actions, request_id)
 
     def grounding(self, observed: ObservedState, world: WorldDescription, facts: list[Fact]) -> Grounding:
@@ -101,17 +100,6 @@ class HybridPlanner:
             if fact.predicate == "bound" and fact.value and fact.args[0] in objects:
                 grounding.held_at_start(*fact.args)
         return grounding
-
-    def _ground(self, grounding: Grounding, action_id: str, action: GroundAction) -> Action:
-        """``action`` with the steps its template builds; a failing step becomes a GroundingError."""
-        grounding.begin(action_id, action.args.values())
-        template = template_for(action.name)
-        try:
-            template(grounding, *action.args.values())
-        except GeometryError as error:
-            raise GroundingError(str(action), grounding.step_id, error) from error
-        steps = grounding.finish(action.effects)
-        return msgspec.structs.replace(action.to_action(action_id), steps=steps)
 
 
 def _observed_objects(world: WorldDescription, observed: ObservedState) -> dict[str, ObjectDescription]:

@@ -72,7 +72,12 @@ class JointPath:
 
 
 class ArmMotion:
-    """Plans motions of ``arm`` in ``scene``; ``seed`` (> 0) makes OMPL's sampling repeatable."""
+    """Plans motions of ``arm`` in ``scene``; ``seed`` (> 0) makes OMPL's sampling repeatable.
+
+    ``search_s`` adds up the seconds spent inside OMPL (search and
+    simplification) over every free motion planned, found or not: what a
+    benchmark needs to tell OMPL's share from the planner's own checks.
+    """
 
     def __init__(
         self, scene: SceneModel, arm: str, *, seed: int = 1, step_rad: float = DEFAULT_STEP_RAD
@@ -83,6 +88,7 @@ class ArmMotion:
         model = scene.model
         self._index = np.array([model.idx_qs[model.getJointId(name)] for name in info.joints])
         self.limits = np.array(scene.kin.joint_limits(arm))
+        self.search_s = 0.0
 
     def full(self, q_base: np.ndarray, arm_q: Sequence[float]) -> np.ndarray:
         """``q_base`` with this arm's joints set to ``arm_q``."""
@@ -108,7 +114,11 @@ class ArmMotion:
         start, goal = self.arm_q(q_base), self._within_limits(goal, "goal")
         self._require_free(q_base, start, StartInCollisionError, "start")
         self._require_free(q_base, goal, GoalInCollisionError, "goal")
-        waypoints = self._search(q_base, start, goal, budget_s, simplify)
+        searched = time.perf_counter()
+        try:
+            waypoints = self._search(q_base, start, goal, budget_s, simplify)
+        finally:
+            self.search_s += time.perf_counter() - searched
         self.check_path(q_base, waypoints)
         return JointPath(
             self.arm,

@@ -3,26 +3,27 @@
 Each policy continues a plan the planner published, from the observed state,
 at the action and step the request names (the step that was running):
 
-- ``geom.adapt`` shifts the end-effector path of that action's remaining steps
-  by the observed offset and solves IK along it, seeded sample by sample (no
-  search), then re-times and re-checks it densely. An offset of an object in
-  the moving hand is compensated (the hand moves the other way, so the object
-  follows its planned path); an offset of a free object is followed. Only the
-  translation of the offset counts. Contacts a template allows on purpose
-  (open jaws around an object before a grasp) are not allowed again, so a
-  shifted reach into a grasp is not applicable: that is geom.replan's.
-- ``geom.replan`` grounds the current action and the ones after it again, from
-  the observed joints and object poses: OMPL for the transits, the template's
-  Cartesian lines for the rest. The symbolic plan stays.
+- ``geom.adapt`` corrects the hand's path for the rest of the plan by IK along
+  it, no search (:mod:`.adapt`): an object that slipped in the moving hand is
+  compensated (it follows its planned path), a free object that moved is
+  followed (rotation included); where no correction is left the path blends
+  back onto the plan.
+- ``geom.replan`` grounds the rest of the current action, from the request's
+  step on, and the actions after it again, from the observed joints and object
+  poses: OMPL for the transits, the template's Cartesian lines for the rest.
+  The steps before the request's step are done (the object grasped stays in
+  the hand: the observed state must have it there); a target the template
+  takes from where the hand is (the lift above the grasp) is taken from where
+  it is observed. The symbolic plan stays.
 - ``symb.replan`` plans the task again from the observed symbolic state
   (TaskPlanner), and grounds the new actions with the templates.
 
 ``from_action``/``from_step`` are the request's action and step in the base
 revision: there the update takes over, and its ``actions`` (run from their
-first step) replace the rest of the plan. ``geom.adapt`` keeps the current
-action's id and holds only its steps from ``from_step`` on; ``geom.replan``
-keeps the action ids and grounds the current action from its start;
-``symb.replan``'s actions are new (``r<revision>.a<i>``). A policy that cannot answer raises
+first step) replace the rest of the plan. ``geom.adapt`` and ``geom.replan``
+keep the action ids, and their first action holds only the current action's
+steps from ``from_step`` on; ``symb.replan``'s actions are new
+(``r<revision>.a<i>``). A policy that cannot answer raises
 :class:`NotApplicableError` with the reason. No zenoh here: the service wires it.
 """
 
@@ -43,7 +44,6 @@ from common.messages import (
 )
 from services.planner.adapt import adapted
 from services.planner.errors import (
-    GeometryError,
     GroundingError,
     NotApplicableError,
     PlannerError,
@@ -51,7 +51,7 @@ from services.planner.errors import (
 from services.planner.hybrid import HybridPlanner
 from services.planner.reachability import at_home_facts
 from services.planner.symbolic import free_facts
-from services.planner.templates import Grounding, template_for
+from services.planner.templates.actions import ground
 
 __all__ = ["POLICY_NAMES", "NotApplicableError", "Policies", "spliced"]
 
@@ -100,8 +100,9 @@ class Policies:
     def replan(
         self, request: ReactionRequest, plan: Plan, observed: ObservedState, world: WorldDescription
     ) -> PlanUpdate:
-        """The current action and those after it grounded again from the observed state."""
-        index, _, _ = _current(plan, request)
+        """The current action from the request's step on, and those after it, grounded again from the
+        observed state."""
+        index, current, first = _current(plan, request)
         robot = self.planner.kinematics.description
         facts = [
             *observed.facts,
@@ -110,7 +111,8 @@ class Policies:
         ]
         grounding = self.planner.grounding(observed, world, facts)
         try:
-            actions = [_reground(grounding, a.id, a) for a in plan.actions[index:]]
+            actions = [ground(grounding, current, resume_at=current.steps[first].id)]
+            actions += [ground(grounding, a) for a in plan.actions[index + 1 :]]
         except GroundingError as error:
             raise NotApplicableError(f"geom.replan from the observed state: {error}") from None
         return _update(request, plan, actions)
@@ -126,10 +128,7 @@ class Policies:
             symbolic = self.planner.task.plan(observed, world, plan.goal)
             grounding = self.planner.grounding(observed, world, symbolic.facts)
             prefix = f"r{plan.revision + 1}.a"
-            actions = [
-                _reground(grounding, f"{prefix}{i}", a.to_action(f"{prefix}{i}"))
-                for i, a in enumerate(symbolic.actions)
-            ]
+            actions = [ground(grounding, a.to_action(f"{prefix}{i}")) for i, a in enumerate(symbolic.actions)]
         except PlannerError as error:
             raise NotApplicableError(f"symb.replan from the observed state: {error}") from None
         if not actions:
@@ -138,18 +137,6 @@ class Policies:
 
 
 # -- helpers --------------------------------------------------------------------------------------
-
-
-def _reground(grounding: Grounding, action_id: str, action: Action) -> Action:
-    """``action`` with the steps its template builds from the grounding's present state."""
-    grounding.begin(action_id, action.args.values())
-    try:
-        template_for(action.name)(grounding, *action.args.values())
-    except GeometryError as error:
-        label = f"{action.name}({', '.join(action.args.values())})"
-        raise GroundingError(label, grounding.step_id, error) from error
-    steps = grounding.finish(action.effects)
-    return msgspec.structs.replace(action, id=action_id, steps=steps)
 
 
 def _current(plan: Plan, request: ReactionRequest) -> tuple[int, Action, int]:

@@ -42,6 +42,8 @@ __all__ = ["Contact", "SceneModel", "coal_shape"]
 
 _HAND_LINKS = ("ee_base_link", "ee_inner_finger", "ee_outer_finger")
 _LAYOUT_CACHE_SIZE = 32
+_SPARE_DATA = 4
+"""Geometry data kept per layout for the next scenes (a few scenes of one layout live at once)."""
 _BUILT: weakref.WeakKeyDictionary[Kinematics, dict[bytes, _Built]] = weakref.WeakKeyDictionary()
 """Per Kinematics, the geometry (objects and declared pairs) of each world layout seen so far.
 
@@ -70,12 +72,16 @@ class _Owner(NamedTuple):
 
 
 class _Built(NamedTuple):
-    """A world layout's geometry (robot and objects, every pair declared), its pairs' geometry ids
-    and the robot's self pairs among them."""
+    """A world layout's geometry (robot and objects, every pair declared), its pairs' geometry ids,
+    the robot's self pairs among them, and geometry with its data that scenes of this layout no
+    longer use (creating the data for ~1700 pairs costs more than the rest of a scene; a scene takes
+    a pair and gives it back when it is collected; the data refers to its own geometry, so they go
+    together)."""
 
     geometry: pin.GeometryModel
     pairs: tuple[tuple[int, int], ...]
     self_pairs: list[tuple[int, int]]
+    spare: list[tuple[pin.GeometryModel, pin.GeometryData]]
 
 
 def coal_shape(shape: str, size: list[float]) -> coal.CollisionGeometry:
@@ -120,19 +126,21 @@ class SceneModel:
         built = _BUILT.setdefault(kin, {})
         layout = msgspec.msgpack.encode([(o.name, o.shape, o.size, o.parts) for o in objects])
         cached = built.get(layout)
+        spare = cached.spare.pop() if cached is not None and cached.spare else (None, None)
         if cached is not None:
-            self.geometry = cached.geometry.copy()
+            self.geometry = spare[0] or cached.geometry.copy()
         for obj in objects:
             self._add_object(obj, reuse=cached is not None)
         if cached is None:
             self._declare_pairs()
             pairs = tuple((p.first, p.second) for p in self.geometry.collisionPairs)
-            cached = _Built(self.geometry.copy(), pairs, self._self_pairs)
+            cached = _Built(self.geometry.copy(), pairs, self._self_pairs, [])
             if len(built) >= _LAYOUT_CACHE_SIZE:
                 built.clear()
             built[layout] = cached
         self._pairs, self._self_pairs = cached.pairs, cached.self_pairs
-        self._new_data()
+        self._new_data(spare[1])
+        weakref.finalize(self, _give_back, cached.spare, self.geometry, self.gdata)
 
     # -- configuration ---------------------------------------------------------------------------
 
@@ -154,11 +162,12 @@ class SceneModel:
     def in_collision(self, q: np.ndarray) -> bool:
         """Whether any active pair touches (within ``margin_m``) at configuration ``q``."""
         self.checks += 1
-        return bool(pin.computeCollisions(self.model, self.data, self._broadphase, q, True))
+        return bool(pin.computeCollisions(self.model, self.data, self._synced(), q, True))
 
     def collisions(self, q: np.ndarray) -> list[Contact]:
         """Every active pair of owners in contact at ``q``, deepest first (signed distance, m)."""
         self.checks += 1
+        self._synced()
         pin.computeCollisions(self.model, self.data, self.geometry, self.gdata, q, False)
         deepest: dict[tuple[str, str], float] = {}
         for k, pair in enumerate(self.geometry.collisionPairs):
@@ -171,6 +180,7 @@ class SceneModel:
 
     def nearest(self, q: np.ndarray, count: int = 1) -> list[Contact]:
         """The ``count`` closest active pairs of owners at ``q`` (for messages: what was nearly hit)."""
+        self._synced()
         pin.computeDistances(self.model, self.data, self.geometry, self.gdata, q)
         closest: dict[tuple[str, str], float] = {}
         for k, pair in enumerate(self.geometry.collisionPairs):
@@ -285,7 +295,8 @@ class SceneModel:
             local = pin.SE3(pose_to_matrix(part.pose))
             if reuse:
                 ids.append(len(self._owners))
-                self.geometry.geometryObjects[ids[-1]].placement = root * local
+                geom = self.geometry.geometryObjects[ids[-1]]
+                geom.parentJoint, geom.parentFrame, geom.placement = 0, 0, root * local
             else:
                 geom = pin.GeometryObject(
                     f"{obj.name}[{k}]", 0, 0, root * local, coal_shape(part.shape, part.size)
@@ -313,15 +324,27 @@ class SceneModel:
                     for j in other:
                         self.geometry.addCollisionPair(pin.CollisionPair(i, j))
 
-    def _new_data(self) -> None:
-        """The geometry's data with the margin, and the pair policy applied."""
-        self.gdata = self.geometry.createData()
+    def _new_data(self, spare: pin.GeometryData | None = None) -> None:
+        """The geometry's data (a spare one of the same layout, or new) with the margin, and the pair
+        policy applied."""
+        self.gdata = spare if spare is not None else self.geometry.createData()
         self.gdata.setSecurityMargins(
             self.geometry, np.full((self.geometry.ngeoms, self.geometry.ngeoms), self.margin_m)
         )
         self._refresh_pairs()
 
     def _refresh_pairs(self) -> None:
+        """The pair policy or the geometry changed: apply it before the next query (a template changes
+        allowances several times between two queries)."""
+        self._broadphase = None
+
+    def _synced(self) -> pin.BroadPhaseManager_DynamicAABBTreeCollisionManager:
+        """The broad phase over the geometry as it now is, with the pair policy applied."""
+        if self._broadphase is None:
+            self._apply_pairs()
+        return self._broadphase
+
+    def _apply_pairs(self) -> None:
         """Apply the pair policy, and rebuild the broad phase (AABB tree) over the geometry as it now is."""
         for k, (i, j) in enumerate(self._pairs):
             if self._active(self._owners[i], self._owners[j]):
@@ -366,3 +389,12 @@ class SceneModel:
 
     def _owner_name(self, name: str) -> str:
         return name if name in self.kin.description.arms else self._require(name)
+
+
+def _give_back(
+    spare: list[tuple[pin.GeometryModel, pin.GeometryData]],
+    geometry: pin.GeometryModel,
+    data: pin.GeometryData,
+) -> None:
+    if len(spare) < _SPARE_DATA:
+        spare.append((geometry, data))

@@ -7,21 +7,30 @@ the requests one at a time, in arrival order, with the
 ``ready`` means the planner can plan). The world description is the twin's
 periodic one, so a restarted planner needs to ask nobody for it.
 
-Every request is answered with a :class:`~common.messages.Plan` on
-``planner/plan`` or a :class:`~common.messages.PlanFailure` on
-``planner/plan_failure``, both echoing its ``request_id``. Reaction requests
-(``reactivity/reaction``) for the planner's policies (``geom.adapt``,
-``geom.replan``, ``symb.replan``; the executor handles the others) join the
-same queue and are answered by :class:`~services.planner.policies.Policies`
-with a :class:`~common.messages.PlanUpdate` on ``planner/update`` and a
+Plan requests come from the operator (``operator/plan_request``) and from the
+executor (``executor/plan_request``: in ``between_steps`` mode it asks for a
+new plan when an action's preconditions fail); both are answered the same way,
+with a :class:`~common.messages.Plan` on ``planner/plan`` or a
+:class:`~common.messages.PlanFailure` on ``planner/plan_failure``, echoing the
+request's ``request_id``. Reaction requests (``reactivity/reaction``) for the
+planner's policies (``geom.adapt``, ``geom.replan``, ``symb.replan``; the
+executor handles the others) join the same queue and are answered by
+:class:`~services.planner.policies.Policies` with a
+:class:`~common.messages.PlanUpdate` on ``planner/update`` and a
 ``PolicyResult`` (``applied``) on ``planner/policy_result``, or a
-``PolicyResult`` (``not_applicable``, reason) alone. The service keeps every
-plan it published by ``plan_id`` and revision, so it continues the plan the
-executor runs; a request for an unknown plan or an old revision is not
-applicable. A request this
-service cannot take (no twin heard, another robot, another scene) fails in
-layer ``input`` before the planner runs; the planner's own errors map to the
-layer that raised them (:func:`failure_of`).
+``PolicyResult`` (``not_applicable``, reason) alone. The service holds the
+latest revision of the last ``max_plans`` plans it published or continued
+(:class:`PlanStore`), so it continues the plan the executor runs without
+growing with every plan; a request for an unknown, evicted or old revision of
+a plan is not applicable, saying which.
+
+A request this service cannot take (no twin heard, another robot, another
+scene) fails in layer ``input`` before the planner runs; the planner's own
+errors map to the layer that raised them (:func:`failure_of`). Anything else
+that goes wrong while answering is a fault of the planner: the request is still
+answered (layer ``internal``, or ``not_applicable`` with ``internal error: ...``
+for a reaction) naming the exception, the traceback goes to the log, and the
+health turns ``degraded`` naming the request.
 """
 
 from __future__ import annotations
@@ -31,6 +40,7 @@ import queue
 import threading
 import time
 import uuid
+from collections import OrderedDict
 from typing import Annotated, Literal, NamedTuple
 
 import msgspec
@@ -47,8 +57,10 @@ from common.messages import (
     ReactionRequest,
     WorldDescription,
 )
+from common.messages.plan import FailureLayer
 from common.runtime import Service, State
 from common.topics import (
+    EXECUTOR_PLAN_REQUEST,
     OBSERVED,
     PLAN,
     PLAN_FAILURE,
@@ -70,11 +82,12 @@ from services.planner.errors import (
 from services.planner.hybrid import HybridPlanner
 from services.planner.policies import POLICY_NAMES, Policies, spliced
 
-__all__ = ["Failure", "PlannerConfig", "PlannerService", "failure_of"]
+__all__ = ["Failure", "PlanStore", "PlannerConfig", "PlannerService", "failure_of"]
 
 log = logging.getLogger(__name__)
 
-Layer = Literal["input", "symbolic", "geometric"]
+FORGOTTEN_IDS = 1024
+"""How many evicted plan ids the store remembers, so a request for one says it was evicted, not unknown."""
 _PLACEHOLDER = Header(robot="", seq=0, stamp_ns=0)
 """The header handed to the planner; the published plan gets the plan publisher's next one."""
 
@@ -84,19 +97,21 @@ class PlannerConfig(ServiceConfig, kw_only=True, forbid_unknown_fields=True):
 
     ``budget_s`` bounds the motion planner's search per request (wall time);
     ``twin_timeout_s`` is how long (wall time) the twin may be silent before
-    requests are refused instead of planned from an old state.
+    requests are refused instead of planned from an old state; ``max_plans``
+    is how many plans (the latest revision of each) are held for reactions.
     """
 
     model: str = "openarm"
     seed: int = 1
     budget_s: Annotated[float, msgspec.Meta(gt=0, le=600)] = 5.0
     twin_timeout_s: Annotated[float, msgspec.Meta(gt=0, le=3600)] = 3.0
+    max_plans: Annotated[int, msgspec.Meta(ge=1, le=100_000)] = 64
 
 
 class Failure(NamedTuple):
     """Where a planner error puts a :class:`PlanFailure`: its layer and what failed in it."""
 
-    layer: Layer
+    layer: FailureLayer
     failed_action: str = ""
     failed_step: str = ""
 
@@ -107,8 +122,7 @@ def failure_of(error: Exception) -> Failure:
     Malformed goals and facts are the request's fault (``input``); no action
     sequence is ``symbolic``; a step that cannot be grounded names its action
     and step (``geometric``); a domain that cannot state the problem is
-    ``symbolic``. Anything else is a fault of the planner itself, reported as
-    ``geometric``: the grounding is where the numeric libraries run.
+    ``symbolic``. Anything else is a fault of the planner itself (``internal``).
     """
     if isinstance(error, (MalformedGoalError, MalformedFactError)):
         return Failure("input")
@@ -120,7 +134,57 @@ def failure_of(error: Exception) -> Failure:
         return Failure("geometric")
     if isinstance(error, PlannerError):
         return Failure("symbolic")
-    return Failure("geometric")
+    return Failure("internal")
+
+
+class PlanStore:
+    """The latest revision of the ``capacity`` plans used last, by ``plan_id``; the least recent goes first.
+
+    A reaction continues only the revision the executor runs (an older one is
+    refused), so older revisions are not kept. Publishing a plan or an update,
+    and every request for a held plan, count as a use. The ids of the last
+    :data:`FORGOTTEN_IDS` evicted plans are remembered, so a request for one
+    says it was evicted rather than unknown.
+    """
+
+    def __init__(self, capacity: int) -> None:
+        self.capacity = capacity
+        self._plans: OrderedDict[str, Plan] = OrderedDict()
+        self._evicted: OrderedDict[str, None] = OrderedDict()
+
+    def __len__(self) -> int:
+        return len(self._plans)
+
+    def keep(self, plan: Plan) -> None:
+        """Hold ``plan`` as its plan's latest revision, evicting the least recently used beyond capacity."""
+        self._plans[plan.plan_id] = plan
+        self._plans.move_to_end(plan.plan_id)
+        self._evicted.pop(plan.plan_id, None)
+        while len(self._plans) > self.capacity:
+            gone, _ = self._plans.popitem(last=False)
+            self._evicted[gone] = None
+        while len(self._evicted) > FORGOTTEN_IDS:
+            self._evicted.popitem(last=False)
+
+    def latest(self, plan_id: str, revision: int) -> Plan:
+        """The held plan ``plan_id`` if ``revision`` is its latest; NotApplicableError saying why not."""
+        plan = self._plans.get(plan_id)
+        if plan is None:
+            raise NotApplicableError(self._missing(plan_id))
+        self._plans.move_to_end(plan_id)
+        if revision != plan.revision:
+            raise NotApplicableError(
+                f"plan {plan_id!r} is at revision {plan.revision}, "
+                f"the request is for revision {revision} (an old one)"
+            )
+        return plan
+
+    def _missing(self, plan_id: str) -> str:
+        if plan_id in self._evicted:
+            return f"plan {plan_id!r} is no longer held (the planner keeps the last {self.capacity} plans)"
+        recent = list(reversed(self._plans))[:3]
+        held = ", ".join(recent) + (f" and {len(self._plans) - 3} more" if len(self._plans) > 3 else "")
+        return f"unknown plan {plan_id!r}; plans held, most recently used first: {held or 'none yet'}"
 
 
 class _Heard(NamedTuple):
@@ -139,8 +203,7 @@ class PlannerService(Service[PlannerConfig]):
     def __init__(self, config: PlannerConfig, bus: Bus) -> None:
         super().__init__(config, bus)
         self._inbox: queue.SimpleQueue[PlanRequest | ReactionRequest] = queue.SimpleQueue()
-        self._published: dict[tuple[str, int], Plan] = {}
-        self._latest: dict[str, int] = {}
+        self.held = PlanStore(config.max_plans)
         self._observed: _Heard | None = None
         self._world: _Heard | None = None
         self._fault = ""
@@ -158,6 +221,7 @@ class PlannerService(Service[PlannerConfig]):
         self.policies = Policies(self.planner)
         log.info("hybrid planner for %s built in %.2f s", cfg.model, time.perf_counter() - started)
         self.bus.subscribe(PLAN_REQUEST, self._inbox.put)
+        self.bus.subscribe(EXECUTOR_PLAN_REQUEST, self._inbox.put)
         self.bus.subscribe(REACTION, self._on_reaction)
 
     def run(self, stop: threading.Event) -> None:
@@ -166,10 +230,17 @@ class PlannerService(Service[PlannerConfig]):
                 request = self._inbox.get(timeout=0.1)
             except queue.Empty:
                 continue
+            self.handle(request)
+
+    def handle(self, request: PlanRequest | ReactionRequest) -> None:
+        """Answer one request; whatever goes wrong, it is answered (see :meth:`_internal_error`)."""
+        try:
             if isinstance(request, ReactionRequest):
                 self._react(request)
             else:
                 self._answer(request)
+        except Exception as error:  # every request is answered, whatever went wrong
+            self._internal_error(request, error)
 
     def condition(self) -> tuple[State, str]:
         if self._fault:
@@ -208,12 +279,12 @@ class PlannerService(Service[PlannerConfig]):
                 plan_id=f"plan-{uuid.uuid4().hex[:12]}",
                 request_id=request.request_id,
             )
-        except Exception as error:  # every request is answered, whatever went wrong
-            self._planning_failed(request, error, observed)
+        except PlannerError as error:
+            self._fail(request, failure_of(error), str(error), observed)
             return
+        self.held.keep(plan)
         stamp = observed.msg.header.stamp_ns
         self._plans.publish(msgspec.structs.replace(plan, header=self._plans.header(stamp)))
-        self._keep(plan)
         steps = sum(len(a.steps) for a in plan.actions)
         elapsed = time.perf_counter() - started
         log.info(
@@ -230,23 +301,17 @@ class PlannerService(Service[PlannerConfig]):
         started = time.perf_counter()
         observed, world = self._observed, self._world
         try:
-            plan = self._plan_for(request)
+            plan = self.held.latest(request.plan_id, request.revision)
             refusal = self._reaction_refusal(request, observed, world)
             if refusal:
                 raise NotApplicableError(refusal)
             update = self.policies.answer(request, plan, observed.msg, world.msg)
-        except NotApplicableError as error:
+        except PlannerError as error:
             self._result(request, "not_applicable", str(error), observed)
             return
-        except Exception as error:  # every request is answered, whatever went wrong
-            log.error("reaction %s crashed", request.request_id, exc_info=error)
-            self._fault = f"reaction {request.request_id!r} crashed: {error!r}"
-            reason = f"internal planner error (see the planner's log): {error!r}"
-            self._result(request, "not_applicable", reason, observed)
-            return
+        self.held.keep(spliced(plan, update))
         stamp = observed.msg.header.stamp_ns
         self._updates.publish(msgspec.structs.replace(update, header=self._updates.header(stamp)))
-        self._keep(spliced(plan, update))
         self._result(request, "applied", "", observed)
         log.info(
             "%s: %s %s revision %d -> %d from %s in %.3f s",
@@ -258,19 +323,6 @@ class PlannerService(Service[PlannerConfig]):
             update.from_step,
             time.perf_counter() - started,
         )
-
-    def _plan_for(self, request: ReactionRequest) -> Plan:
-        """The published plan the request continues; an unknown plan or an old revision is not applicable."""
-        latest = self._latest.get(request.plan_id)
-        if latest is None:
-            known = ", ".join(sorted(self._latest)) or "none yet"
-            raise NotApplicableError(f"unknown plan {request.plan_id!r}; plans published: {known}")
-        if request.revision != latest:
-            raise NotApplicableError(
-                f"plan {request.plan_id!r} is at revision {latest}, "
-                f"the request is for revision {request.revision} (an old one)"
-            )
-        return self._published[(request.plan_id, latest)]
 
     def _reaction_refusal(
         self, request: ReactionRequest, observed: _Heard | None, world: _Heard | None
@@ -296,19 +348,21 @@ class PlannerService(Service[PlannerConfig]):
         header = self._results.header(stamp)
         self._results.publish(PolicyResult(header, request.request_id, request.policy, status, reason))
 
-    def _keep(self, plan: Plan) -> None:
-        """Remember a published plan (each revision) so reactions can continue it."""
-        self._published[(plan.plan_id, plan.revision)] = plan
-        self._latest[plan.plan_id] = plan.revision
+    def _internal_error(self, request: PlanRequest | ReactionRequest, error: Exception) -> None:
+        """Answer a request the planner failed on unexpectedly, log the traceback and degrade the health.
 
-    def _planning_failed(self, request: PlanRequest, error: Exception, observed: _Heard) -> None:
-        failure = failure_of(error)
-        if isinstance(error, PlannerError):
-            self._fail(request, failure, str(error), observed)
-            return
-        log.error("planning %s crashed", request.request_id, exc_info=error)
-        self._fault = f"planning request {request.request_id!r} crashed: {error!r}"
-        self._fail(request, failure, f"internal planner error (see the planner's log): {error!r}", observed)
+        A plan request fails in layer ``internal``, a reaction is
+        ``not_applicable``; both reasons name the exception's type and message.
+        """
+        kind = "reaction" if isinstance(request, ReactionRequest) else "plan request"
+        what = f"{type(error).__name__}: {error}"
+        log.error("%s %r crashed", kind, request.request_id, exc_info=error)
+        self._fault = f"{kind} {request.request_id!r} crashed: {what}"
+        reason = f"internal error: {what} (the planner's log has the traceback)"
+        if isinstance(request, ReactionRequest):
+            self._result(request, "not_applicable", reason, self._observed)
+        else:
+            self._fail(request, Failure("internal"), reason, self._observed)
 
     def _fail(self, request: PlanRequest, failure: Failure, reason: str, observed: _Heard | None) -> None:
         stamp = observed.msg.header.stamp_ns if observed else 0

@@ -15,9 +15,10 @@ from __future__ import annotations
 
 from collections.abc import Callable
 
+import msgspec
 import numpy as np
 
-from common.messages import Pose, Quat
+from common.messages import Action, Pose, Quat
 from common.robot.transforms import (
     compose,
     pose_from_arrays,
@@ -26,11 +27,11 @@ from common.robot.transforms import (
     quat_mul,
     quat_rotate,
 )
-from services.planner.errors import DomainError
+from services.planner.errors import DomainError, GeometryError, GroundingError
 from services.planner.reachability import half_height
 from services.planner.templates.grounding import Grounding
 
-__all__ = ["TEMPLATES", "Template", "template_for"]
+__all__ = ["TEMPLATES", "Template", "ground", "template_for"]
 
 Template = Callable[..., None]
 UP = np.array([0.0, 0.0, 1.0])
@@ -68,14 +69,14 @@ def place(g: Grounding, arm: str, obj: str, surface: str) -> None:
     picked upright, turned only about the vertical by a handover).
     """
     params = g.params.place
-    _, held = g.in_hand[obj]
+    held = g.in_hand_pose(obj, arm)
     site = _site_putting(g, held, _standing_on(g, obj, surface) + params.clearance_m * UP)
     g.transit("carry", arm, _shifted(site, params.above_m * UP))
     g.line("lower", arm, [site])
     rest = compose(site, held)
     g.let_go(obj, _shifted(rest, -params.clearance_m * UP))
     g.gripper("open", arm, g.params.gripper.open, releases=[obj], settling=[obj])
-    g.line("retreat", arm, [g.along_hand(site, -params.retreat_m)])
+    g.line("retreat", arm, [g.along_hand(g.site(arm), -params.retreat_m)])
     g.scene.forbid(obj, arm)
 
 
@@ -101,7 +102,7 @@ def handover(g: Grounding, giver: str, taker: str, obj: str, zone: str) -> None:
     """The giver brings the object to the zone, the taker grasps it above the giver's hand, the giver
     lets go and backs off. Each hand is yawed away from the other arm, so the forearms do not meet."""
     params = g.params.handover
-    _, held = g.in_hand[obj]
+    held = g.in_hand_pose(obj, giver)
     centre = np.asarray(g.zone(zone)) + np.asarray(params.object_at)
     give = g.hand((0.0, 0.0, 0.0), _turned(g, _away(g, giver, taker) * params.give_yaw_deg, 0.0))
     g.transit("bring", giver, _site_putting(g, held, centre, give.orientation))
@@ -143,6 +144,21 @@ def template_for(action: str) -> Template:
         raise DomainError(
             f"action {action!r} has no geometric template; templates: {', '.join(TEMPLATES)}"
         ) from None
+
+
+def ground(g: Grounding, action: Action, *, resume_at: str = "") -> Action:
+    """``action`` with the steps its template builds on ``g`` from its present state, numbered under
+    its id (only those from step ``resume_at`` on, when given: see :meth:`Grounding.begin`); its
+    effects then hold. A step that cannot be built is a :class:`GroundingError` naming it."""
+    args = list(action.args.values())
+    template = template_for(action.name)
+    g.begin(action.id, args, resume_at=resume_at)
+    try:
+        template(g, *args)
+        steps = g.finish(action.effects)
+    except GeometryError as error:
+        raise GroundingError(f"{action.name}({', '.join(args)})", g.step_id, error) from error
+    return msgspec.structs.replace(action, steps=steps)
 
 
 # -- helpers --------------------------------------------------------------------------------------

@@ -8,6 +8,14 @@ step it builds is planned from that state in the collision scene as it is then
 along the curve the twin will follow, and annotated with what the plan assumes
 while it runs. Templates (:mod:`.actions`) only say which steps, and where to.
 
+An action can also be resumed at one of its steps (a reaction re-planning the
+rest of the action that was running): the template runs as usual, but the steps
+before that one are not built, since the robot has done them, and the state
+changes it makes before it (an object taken into the hand, one let go) must
+agree with the observed state the grounding started from. The steps from there
+on are planned from the observed joints, so a target relative to where the hand
+is (the lift above the grasp) is relative to where it really is.
+
 A step that cannot be built raises the :class:`~services.planner.errors.GeometryError`
 of the layer below; :attr:`Grounding.step_id` then names the step it was building.
 """
@@ -20,7 +28,13 @@ import numpy as np
 
 from common.messages import Fact, GripperTarget, JointTrajectory, ObjectDescription, Pose, Quat, Step
 from common.robot.transforms import compose, inverse, pose_from_arrays, pose_to_arrays, quat_rotate
-from services.planner.errors import GoalInCollisionError, IkFailedError, PathInCollisionError, TimingError
+from services.planner.errors import (
+    GeometryError,
+    GoalInCollisionError,
+    IkFailedError,
+    PathInCollisionError,
+    TimingError,
+)
 from services.planner.motion import ArmMotion, JointPath
 from services.planner.scene_model import SceneModel
 from services.planner.templates.params import TemplateParams
@@ -61,22 +75,29 @@ class Grounding:
         self.rest = dict(self.poses)
         self.in_hand: dict[str, tuple[str, Pose]] = {}
         self.facts = {f for f in facts if f.value}
+        self.observed_facts = frozenset(self.facts)
         self.tracked = set(tracked)
         self.watched: set[str] = set()
         self.steps: list[Step] = []
-        self.action_id, self.step_id = "", ""
+        self.action_id, self.step_id, self.resume_at = "", "", ""
         self._loose: list[tuple[str, str]] = []
 
     # -- actions ---------------------------------------------------------------------------------
 
-    def begin(self, action_id: str, watched: Iterable[str]) -> None:
+    def begin(self, action_id: str, watched: Iterable[str], *, resume_at: str = "") -> None:
         """Start grounding an action: its steps are numbered under ``action_id``; ``watched`` are the
-        objects whose poses its steps state (the action's arguments that are objects)."""
-        self.action_id, self.steps = action_id, []
+        objects whose poses its steps state (the action's arguments that are objects).
+
+        ``resume_at`` (a step id of the action) resumes it there: the steps before it are skipped
+        (not planned, not kept, the joints unchanged), see :meth:`hold` and :meth:`let_go`.
+        """
+        self.action_id, self.steps, self.resume_at = action_id, [], resume_at
         self.watched = {name for name in watched if name in self.tracked}
 
     def finish(self, effects: Iterable[Fact]) -> list[Step]:
         """The action's steps; its symbolic effects now hold (they are the task layer's to state)."""
+        if self.resume_at:
+            raise GeometryError(f"action {self.action_id} has no step {self.resume_at} to resume at")
         for effect in effects:
             (self.facts.add if effect.value else self.facts.discard)(Fact(effect.predicate, effect.args))
         for a, b in self._loose:
@@ -100,6 +121,11 @@ class Grounding:
             return compose(self.site(arm), transform)
         return self.poses[name]
 
+    def in_hand_pose(self, name: str, arm: str) -> Pose:
+        """``name``'s pose in ``arm``'s grasp-site frame: how the hand holds it (or, an action resumed
+        after the hand let it go, how it stands from the hand now)."""
+        return compose(inverse(self.site(arm)), self.pose_of(name))
+
     def zone(self, name: str) -> tuple[float, float, float]:
         """A zone's position in the air (world, m), from the reach table."""
         return self.zones[name]
@@ -121,9 +147,13 @@ class Grounding:
 
     # -- steps -----------------------------------------------------------------------------------
 
-    def transit(self, name: str, arm: str, goal: Pose | np.ndarray, **notes) -> Step:
-        """A free joint-space motion (OMPL) of ``arm`` to a grasp-site pose or to joint values."""
-        self.step_id = self._id(name)
+    def transit(self, name: str, arm: str, goal: Pose | np.ndarray, **notes) -> Step | None:
+        """A free joint-space motion (OMPL) of ``arm`` to a grasp-site pose or to joint values.
+
+        Each step method returns None for a step before the one the action resumes at.
+        """
+        if self._skipped(name):
+            return None
         motion = self.motions[arm]
         target = self._free_ik(motion, goal) if isinstance(goal, Pose) else np.asarray(goal, dtype=float)
         path = motion.plan(self.q, target, budget_s=self.budget_s)
@@ -132,9 +162,10 @@ class Grounding:
         except PathInCollisionError:
             return self._move("transit", name, _densified(path), **notes)
 
-    def line(self, name: str, arm: str, goals: Sequence[Pose], *, kind: str = "", **notes) -> Step:
+    def line(self, name: str, arm: str, goals: Sequence[Pose], *, kind: str = "", **notes) -> Step | None:
         """A Cartesian motion of ``arm``'s grasp site through ``goals`` in turn, straight between them."""
-        self.step_id = self._id(name)
+        if self._skipped(name):
+            return None
         motion, q = self.motions[arm], self.q.copy()
         waypoints = [motion.arm_q(q)]
         for goal in goals:
@@ -144,22 +175,35 @@ class Grounding:
         path = JointPath(arm, motion.joint_names, np.array(waypoints))
         return self._move(kind or name, name, path, **notes)
 
-    def gripper(self, name: str, arm: str, opening: float, **notes) -> Step:
+    def gripper(self, name: str, arm: str, opening: float, **notes) -> Step | None:
         """Open or close ``arm``'s gripper, and wait for the fingers to get there."""
-        self.step_id = self._id(name)
+        if self._skipped(name):
+            return None
         settle_ns = round(self.params.gripper.settle_s * 1e9)
         target = GripperTarget(arm, opening)
         return self._add(name, name, arm, gripper=target, duration_ns=settle_ns, **notes)
 
-    def dwell(self, name: str, arm: str, seconds: float, **notes) -> Step:
+    def dwell(self, name: str, arm: str, seconds: float, **notes) -> Step | None:
         """Hold still for ``seconds`` (contents running out of a tipped cup)."""
-        self.step_id = self._id(name)
+        if self._skipped(name):
+            return None
         return self._add(name, name, arm, duration_ns=round(seconds * 1e9), **notes)
 
     # -- holding ---------------------------------------------------------------------------------
 
     def hold(self, name: str, arm: str) -> None:
-        """``arm``'s hand now holds ``name`` where it is: the scene attaches it, the facts say so."""
+        """``arm``'s hand now holds ``name`` where it is: the scene attaches it, the facts say so.
+
+        Nothing changes when that hand holds it already. Before the step an action resumes at, the
+        hand has taken it: the observed state must say so (``bound``), or the rest cannot be planned.
+        """
+        if self.in_hand.get(name, ("",))[0] == arm:
+            return
+        if self.resume_at and Fact("bound", (name, arm)) not in self.observed_facts:
+            raise GeometryError(
+                f"cannot resume at {self.resume_at}: the {arm} hand has taken {name} by then, "
+                f"but the observed state does not have it bound to that hand"
+            )
         if name in self.in_hand:
             giver = self.in_hand[name][0]
             self.scene.detach(name, self.q)
@@ -176,6 +220,8 @@ class Grounding:
         """``arm`` holds ``name`` when planning starts: whatever the object touches then (the table it
         was picked from) it may go on touching until the end of the first action, which takes it away."""
         self.hold(name, arm)
+        if not self.scene.in_collision(self.q):
+            return
         for contact in self.scene.collisions(self.q):
             if name in (contact.a, contact.b):
                 other = contact.b if contact.a == name else contact.a
@@ -184,7 +230,16 @@ class Grounding:
                     self._loose.append((name, other))
 
     def let_go(self, name: str, rest: Pose) -> None:
-        """The hand lets ``name`` go; it comes to rest at ``rest`` (world)."""
+        """The hand lets ``name`` go; it comes to rest at ``rest`` (world).
+
+        Before the step an action resumes at, an object no hand holds any more was let go already:
+        it stays where it was observed.
+        """
+        if name not in self.in_hand:
+            if self.resume_at:
+                return
+            held = ", ".join(self.in_hand) or "nothing"
+            raise GeometryError(f"{name} is in no hand to let go; held: {held}")
         arm, _ = self.in_hand.pop(name)
         self.scene.detach(name, self.q)
         self.scene.set_pose(name, rest)
@@ -196,6 +251,13 @@ class Grounding:
 
     def _id(self, name: str) -> str:
         return f"{self.action_id}.{name}"
+
+    def _skipped(self, name: str) -> bool:
+        """Name the step being built; True while it comes before the step the action resumes at."""
+        self.step_id = self._id(name)
+        if self.step_id == self.resume_at:
+            self.resume_at = ""
+        return bool(self.resume_at)
 
     def _free_ik(self, motion: ArmMotion, goal: Pose) -> np.ndarray:
         """Joint values reaching ``goal`` that collide with nothing: from the present joints first, then

@@ -20,7 +20,7 @@ from typing import Literal, Protocol
 import mujoco
 import numpy as np
 
-from common.messages import ObjectDescription, ObjectPart, Pose
+from common.messages import Fact, ObjectDescription, ObjectPart, Pose
 from common.robot.description import RobotDescription, compile_spec
 from common.robot.transforms import pose_from_arrays, quat_to_matrix
 
@@ -182,8 +182,10 @@ class OutcomeRule(Protocol):
 
 @dataclass(frozen=True)
 class Scene:
-    """A compiled scene: the model, its named objects, and how its outcome is judged.
+    """A compiled scene: the model, its named objects, its task, and how its outcome is judged.
 
+    ``goal`` is what the scene asks for, as the facts a plan must reach
+    (``poured(container, target)``): the task a planner is given for it.
     ``objects`` holds every named body (fixtures included) by name;
     ``granules`` are the body names of the pour scene's granules (not objects:
     too many to observe one by one); ``plugs`` the plug-socket links. An
@@ -196,6 +198,7 @@ class Scene:
     model: mujoco.MjModel
     objects: dict[str, SceneObject]
     outcome: OutcomeRule
+    goal: tuple[Fact, ...]
     robot: RobotDescription | None = None
     granules: tuple[str, ...] = ()
     plugs: tuple[PlugLink, ...] = ()

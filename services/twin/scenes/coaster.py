@@ -14,6 +14,7 @@ from dataclasses import dataclass, replace
 
 import numpy as np
 
+from common.messages import Fact
 from common.robot.description import RobotDescription
 from services.twin.outcomes import CoasterOutcome
 from services.twin.scenes.base import (
@@ -27,7 +28,17 @@ from services.twin.scenes.base import (
     on_table,
 )
 
-__all__ = ["BOTTLE", "COASTER", "HANDOVER", "JITTER_M", "ONE_ARM", "CoasterLayout", "build", "build_handover"]
+__all__ = [
+    "BOTTLE",
+    "COASTER",
+    "GOAL",
+    "HANDOVER",
+    "JITTER_M",
+    "ONE_ARM",
+    "CoasterLayout",
+    "build",
+    "build_handover",
+]
 
 JITTER_M = 0.005
 BOTTLE_RADIUS_M, BOTTLE_HALF_HEIGHT_M = 0.028, 0.10
@@ -48,6 +59,8 @@ COASTER = SceneObject(
     surface=True,
     rgba=(0.75, 0.3, 0.25, 1.0),
 )
+GOAL = (Fact("on", (BOTTLE.name, COASTER.name)),)
+"""The task in either layout: the bottle standing on the coaster."""
 
 
 @dataclass(frozen=True)
@@ -77,7 +90,8 @@ def build(seed: int, robot: RobotDescription | None = None, *, layout: CoasterLa
         add_object(spec, obj)
     model = compile_scene(spec, robot)
     objects = {o.name: o for o in (TABLE, bottle, coaster)}
-    return Scene(layout.name, seed, model, objects, CoasterOutcome(bottle.name, coaster.name), robot)
+    outcome = CoasterOutcome(bottle.name, coaster.name)
+    return Scene(layout.name, seed, model, objects, outcome, GOAL, robot)
 
 
 def build_handover(seed: int, robot: RobotDescription | None = None) -> Scene:

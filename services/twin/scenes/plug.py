@@ -14,6 +14,7 @@ from __future__ import annotations
 import mujoco
 import numpy as np
 
+from common.messages import Fact
 from common.robot.description import RobotDescription
 from services.twin.outcomes import PlugOutcome
 from services.twin.scenes.base import (
@@ -28,7 +29,7 @@ from services.twin.scenes.base import (
     on_table,
 )
 
-__all__ = ["PLUG", "RELEASE_FORCE_RANGE_N", "SOCKET", "build"]
+__all__ = ["GOAL", "PLUG", "RELEASE_FORCE_RANGE_N", "SOCKET", "build"]
 
 RELEASE_FORCE_RANGE_N = (20.0, 45.0)
 """Release forces are drawn uniformly from this range; the gripper (finger kp 100) holds up to about 65 N."""
@@ -57,6 +58,8 @@ PLUG = SceneObject(
     mass=0.05,
     rgba=(0.15, 0.15, 0.15, 1.0),
 )
+GOAL = (Fact("disconnected", (PLUG.name,)),)
+"""The task: the plug pulled out of its socket."""
 
 
 def _add_weld(spec: mujoco.MjSpec, name: str) -> None:
@@ -84,4 +87,4 @@ def build(
     _add_weld(spec, link.equality)
     model = compile_scene(spec, robot)
     objects = {o.name: o for o in (TABLE, SOCKET, PLUG)}
-    return Scene("plug", seed, model, objects, PlugOutcome(link, SEAT), robot, plugs=(link,))
+    return Scene("plug", seed, model, objects, PlugOutcome(link, SEAT), GOAL, robot, plugs=(link,))

@@ -20,6 +20,7 @@ from dataclasses import dataclass
 import mujoco
 import numpy as np
 
+from common.messages import Fact
 from common.robot.description import RobotDescription
 from services.twin.outcomes import PourOutcome, Region
 from services.twin.scenes.base import (
@@ -34,7 +35,7 @@ from services.twin.scenes.base import (
     on_table,
 )
 
-__all__ = ["CUP", "GRANULE_RADIUS_M", "N_GRANULES", "SPU", "build"]
+__all__ = ["CUP", "GOAL", "GRANULE_RADIUS_M", "N_GRANULES", "SPU", "build"]
 
 N_GRANULES = 50
 GRANULE_RADIUS_M = 0.005
@@ -144,6 +145,8 @@ TARGET = SceneObject(
     surface=True,
     rgba=(0.85, 0.85, 0.8, 1.0),
 )
+GOAL = (Fact("poured", (CONTAINER.name, TARGET.name)),)
+"""The task: the container's granules poured into the payload unit."""
 
 
 def granule_positions(rng: np.random.Generator, n: int, cup: Cup = CUP) -> np.ndarray:
@@ -202,4 +205,4 @@ def build(seed: int, robot: RobotDescription | None = None, *, n_granules: int =
     model = compile_scene(spec, robot, granular_fingers=True)
     outcome = PourOutcome(granules, target=SPU.cavity(TARGET.name), container=CUP.interior(CONTAINER.name))
     objects = {o.name: o for o in (TABLE, CONTAINER, TARGET)}
-    return Scene("pour", seed, model, objects, outcome, robot, granules=granules, settle_s=SETTLE_S)
+    return Scene("pour", seed, model, objects, outcome, GOAL, robot, granules=granules, settle_s=SETTLE_S)

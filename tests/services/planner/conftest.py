@@ -12,16 +12,12 @@ from common.messages import Fact, Header, ObservedState, Plan, SetNoise, WorldDe
 from common.robot import Kinematics, load_robot
 from services.planner.hybrid import HybridPlanner
 from services.planner.symbolic import SymbolicPlanner, TaskPlanner
+from services.twin.scenes import SCENES, scene_goal
 from services.twin.sim import Sim
 
 H = Header(robot="sim", seq=0, stamp_ns=0)
-GOALS = {
-    "pour": [Fact("poured", ("container", "target"))],
-    "coaster": [Fact("on", ("bottle", "coaster"))],
-    "coaster_handover": [Fact("on", ("bottle", "coaster"))],
-    "plug": [Fact("disconnected", ("plug",))],
-}
-"""Each scene's task as a goal (the paper's tasks)."""
+GOALS: dict[str, list[Fact]] = {name: list(scene_goal(name)) for name in SCENES}
+"""Each scene's task as a goal (the paper's tasks), as the scene states it."""
 
 
 class Planned(NamedTuple):

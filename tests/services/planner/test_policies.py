@@ -1,5 +1,6 @@
-"""The reaction policies on states the twin really reaches: the first action of a plan run open loop in
-the scene's Sim, then a deviation (an object offset in the hand, the coaster moved away, an obstacle).
+"""The reaction policies on states the twin really reaches: a plan run open loop in the scene's Sim up to
+a step (its first action, or up to the grasp or the release), then a deviation (an object offset in the
+hand, the coaster moved away, an obstacle) or none (geom.replan taking over in the middle of an action).
 
 Every answer is re-checked here: each trajectory of the update is replayed in a collision scene built
 from the observed state, densely along the curve the twin follows, within the joint limits, and each arm's
@@ -28,7 +29,7 @@ from common.messages import (
     Vec3,
     WorldDescription,
 )
-from common.robot.transforms import compose, inverse, pose_to_arrays
+from common.robot.transforms import compose, inverse, pose_to_arrays, quat_rotate
 from services.planner.errors import NotApplicableError
 from services.planner.hybrid import HybridPlanner
 from services.planner.policies import Policies, spliced
@@ -60,7 +61,14 @@ def policies(hybrid) -> Policies:
 
 def run_first_action(sim, plan: Plan) -> None:
     """Send the first action's steps to the Sim in order and step the physics through each."""
-    for step in plan.actions[0].steps:
+    run_through(sim, plan, plan.actions[0].steps[-1].id)
+
+
+def run_through(sim, plan: Plan, step_id: str) -> None:
+    """Send the plan's steps up to and including ``step_id`` to the Sim in order and step the physics
+    through each."""
+    steps = [s for a in plan.actions for s in a.steps]
+    for step in steps[: [s.id for s in steps].index(step_id) + 1]:
         if step.trajectory is not None:
             sim.command_trajectory(sim.time_ns, step.trajectory)
         if step.gripper is not None:
@@ -102,6 +110,40 @@ def coaster_moved(scene_start, planned) -> Situation:
     sim.inject(MoveObject("coaster", pose=Pose(position=Vec3(*FAR_LEFT_XY, z))))
     sim.step(100)
     return Situation(plan, *observe(sim), request("geom.replan", plan))
+
+
+@pytest.fixture
+def grasped(scene_start, planned) -> Situation:
+    """The coaster scene with the right hand closed on the bottle (the pick up to its close), and a
+    geom.replan request at the pick's lift."""
+    plan = planned("coaster").plan
+    sim = scene_start("coaster")
+    run_through(sim, plan, "a0.close")
+    return Situation(plan, *observe(sim), replan_at(plan, "a0.lift"))
+
+
+@pytest.fixture
+def released(scene_start, planned) -> Situation:
+    """The coaster scene with the bottle put down on the coaster and the hand opened, and a geom.replan
+    request at the place's retreat."""
+    plan = planned("coaster").plan
+    sim = scene_start("coaster")
+    run_through(sim, plan, "a1.open")
+    return Situation(plan, *observe(sim), replan_at(plan, "a1.retreat"))
+
+
+def replan_at(plan: Plan, step_id: str) -> ReactionRequest:
+    """A geom.replan request at step ``step_id`` of ``plan``."""
+    action = step_id.split(".")[0]
+    return ReactionRequest(H, "r-replan", "geom.replan", plan.plan_id, plan.revision, action, step_id, [])
+
+
+def starts_at_the_observed_joints(step: Step, observed: ObservedState) -> np.ndarray:
+    """The first point of ``step``'s trajectory, asserted equal to the observed joints."""
+    joints = dict(zip(observed.joints.names, observed.joints.positions, strict=True))
+    start = np.array(step.trajectory.points[0].positions)
+    np.testing.assert_allclose(start, [joints[j] for j in step.trajectory.joint_names], atol=1e-9)
+    return start
 
 
 def offset_of(situation: Situation) -> np.ndarray:
@@ -150,6 +192,48 @@ def test_geom_replan_is_not_applicable_when_the_coaster_is_out_of_the_holding_ar
         policies.answer(geom, plan, observed, world)
 
 
+def test_geom_replan_after_the_grasp_lifts_the_bottle_from_where_the_hand_holds_it_and_places_it(
+    hybrid, policies, grasped
+):
+    plan, observed, world, replan = grasped
+    assert "bound(bottle, right)" in map(str, observed.facts)
+    update = policies.answer(replan, plan, observed, world)
+    assert (update.from_action, update.from_step, update.revision) == ("a0", "a0.lift", 1)
+    assert [[s.id for s in a.steps] for a in update.actions] == [
+        ["a0.lift"],
+        ["a1.carry", "a1.lower", "a1.open", "a1.retreat"],
+    ]
+    (lift,) = update.actions[0].steps
+    hand = pose_to_arrays(hybrid.kinematics.fk("right", starts_at_the_observed_joints(lift, observed)))[0]
+    up = np.array([0.0, 0.0, hybrid.params.pick.lift_m])
+    np.testing.assert_allclose(end_of(hybrid, lift), hand + up, atol=2e-3)
+    replay(hybrid, grasped, update, world)
+    assert [a.id for a in spliced(plan, update).actions] == ["a0", "a1"]
+
+
+def test_geom_replan_at_the_lift_without_the_bottle_in_hand_is_not_applicable_naming_why(policies, planned):
+    observed, world, plan = planned("coaster")
+    reason = r"pick\(right, bottle, table\) at step a0.close: cannot resume at a0.lift: .* not have it bound"
+    with pytest.raises(NotApplicableError, match=reason):
+        policies.answer(replan_at(plan, "a0.lift"), plan, observed, world)
+
+
+def test_geom_replan_after_the_release_backs_the_hand_off_and_leaves_the_bottle_where_it_stands(
+    hybrid, policies, released
+):
+    plan, observed, world, replan = released
+    assert "on(bottle, coaster)" in map(str, observed.facts)
+    update = policies.answer(replan, plan, observed, world)
+    assert (update.from_action, update.from_step) == ("a1", "a1.retreat")
+    (retreat,) = update.actions[0].steps
+    assert retreat.id == "a1.retreat" and not retreat.expected_in_hand
+    assert retreat.expected_objects["bottle"] == observed.objects["bottle"]
+    hand = hybrid.kinematics.fk("right", starts_at_the_observed_joints(retreat, observed))
+    back = -hybrid.params.place.retreat_m * quat_rotate(pose_to_arrays(hand)[1], hybrid.params.approach_axis)
+    np.testing.assert_allclose(end_of(hybrid, retreat), pose_to_arrays(hand)[0] + back, atol=2e-3)
+    replay(hybrid, released, update, world)
+
+
 def test_symb_replan_hands_the_bottle_over_with_a_plan_valid_for_both_arms(hybrid, policies, coaster_moved):
     plan, observed, world, geom = coaster_moved
     symb = msgspec.structs.replace(geom, request_id="r-symb", policy="symb.replan")
@@ -163,20 +247,6 @@ def test_symb_replan_hands_the_bottle_over_with_a_plan_valid_for_both_arms(hybri
     assert place.args["a"] == "left" and place.steps[-2].releases == ["bottle"]
     replay(hybrid, coaster_moved, update, world)
     assert [a.id for a in spliced(plan, update).actions] == ["a0", "r1.a0", "r1.a1"]
-
-
-def test_geom_adapt_shifts_the_pour_path_against_an_in_hand_offset(hybrid, policies, slipped):
-    plan, observed, world, adapt = slipped
-    update = policies.answer(adapt, plan, observed, world)
-    assert (update.from_action, update.from_step, update.revision) == ("a1", "a1.carry", 1)
-    old, new = plan.actions[1], update.actions[0]
-    assert [s.id for s in new.steps] == [s.id for s in old.steps]
-    shift = -offset_of(slipped)
-    assert np.linalg.norm(shift) > 0.01
-    for before, after in zip(old.steps, new.steps, strict=True):
-        if before.trajectory is not None:
-            np.testing.assert_allclose(end_of(hybrid, after), end_of(hybrid, before) + shift, atol=2e-3)
-    replay(hybrid, slipped, update, world)
 
 
 def test_an_obstacle_on_the_shifted_path_stops_geom_adapt_and_geom_replan_goes_around_it(

@@ -1,13 +1,16 @@
 """The planner process on a private router beside a real twin: plans, failures by layer, health.
 
-One router, twin (coaster scene, noise off) and planner serve the module's
-tests, which leave the scene as they found it; the planner alone, with no twin,
-gets its own router.
+One router, twin (coaster scene, noise off) and planner (holding at most
+:data:`MAX_PLANS` plans) serve the module's tests, which leave the scene as
+they found it; the planner alone, with no twin, gets its own router. Faults of
+the planner itself are injected into a planner service run in the test's
+process, fed the twin's view of a real scene by the test.
 """
 
 from __future__ import annotations
 
 import contextlib
+import logging
 import threading
 import time
 from collections.abc import Iterator
@@ -32,13 +35,16 @@ from common.messages import (
     PolicyResult,
     Pose,
     ReactionRequest,
+    SetNoise,
     Vec3,
     WorldDescription,
 )
 from common.procs import Proc, private_router, wait_for
 from common.topics import (
+    EXECUTOR_PLAN_REQUEST,
     INJECTION,
     INJECTION_RESULT,
+    OBSERVED,
     PLAN,
     PLAN_FAILURE,
     PLAN_REQUEST,
@@ -54,15 +60,20 @@ from services.planner.errors import (
     MalformedGoalError,
     NoPathError,
     NoSymbolicPlanError,
+    NotApplicableError,
     UnknownObjectError,
 )
-from services.planner.service import Failure, failure_of
+from services.planner.service import Failure, PlannerConfig, PlannerService, PlanStore, failure_of
+from services.twin.scenes import scene_goal
+from services.twin.sim import Sim
 
-ON_COASTER = [Fact("on", ("bottle", "coaster"))]
+ON_COASTER = list(scene_goal("coaster"))
 FAR = Pose(position=Vec3(0.70, 0.55, -0.332))
 """A place on the table no arm of the OpenArm reaches."""
 ANSWER_S = 30.0
 START_S = 40.0
+MAX_PLANS = 2
+"""How many plans the stack's planner holds: small, so a test sees one evicted."""
 
 
 class Answers:
@@ -114,10 +125,12 @@ def wait_alive(bus: Bus, proc: Proc, service: str) -> None:
     assert proc.alive(), proc.output()
 
 
-def ask(bus: Bus, request_id: str, goal: list[Fact], *, scene: str = "", robot: str = "sim") -> float:
-    """Publish a plan request; returns the (monotonic) time it went out."""
+def ask(
+    bus: Bus, request_id: str, goal: list[Fact], *, scene: str = "", robot: str = "sim", topic=PLAN_REQUEST
+) -> float:
+    """Publish a plan request (the operator's by default); returns the (monotonic) time it went out."""
     header = Header(robot=robot, seq=0, stamp_ns=0)
-    bus.publisher(PLAN_REQUEST).publish(PlanRequest(header, request_id, goal, scene))
+    bus.publisher(topic).publish(PlanRequest(header, request_id, goal, scene))
     return time.monotonic()
 
 
@@ -126,7 +139,7 @@ def planning_stack(log_dir: Path) -> Iterator[Stack]:
     """Router, twin and planner, with the planner ready (it has the twin's world)."""
     with private_router(log_dir) as router, Bus(BusConfig(router=router), "sim", "test") as bus:
         answers = Answers(bus)
-        twin, planner = start_twin(router, log_dir), start_planner(router, log_dir)
+        twin, planner = start_twin(router, log_dir), start_planner(router, log_dir, f"max_plans={MAX_PLANS}")
         try:
             wait_alive(bus, twin, "twin")
             wait_alive(bus, planner, "planner")
@@ -160,11 +173,22 @@ def test_a_plan_request_is_answered_with_a_plan_of_pick_and_place_steps(stack, r
     assert plan.header.robot == "sim" and plan.header.stamp_ns > 0, "stamped with the observed sim time"
 
 
+def test_the_executors_plan_request_is_answered_like_the_operators(stack):
+    ask(stack.bus, "r-executor", ON_COASTER, topic=EXECUTOR_PLAN_REQUEST)
+    ask(stack.bus, "r-executor-ceiling", [Fact("on", ("bottle", "ceiling"))], topic=EXECUTOR_PLAN_REQUEST)
+    plan, failure = stack.answers.wait("r-executor"), stack.answers.wait("r-executor-ceiling")
+    assert isinstance(plan, Plan) and [a.name for a in plan.actions] == ["pick", "place"], plan
+    assert isinstance(failure, PlanFailure) and failure.layer == "input" and "'ceiling'" in failure.reason
+
+
+def reaction(request_id: str, policy: str, plan_id: str, revision: int, step: str = "") -> ReactionRequest:
+    """A reaction request at the plan's first action (and ``step``), as the reactivity service sends it."""
+    return ReactionRequest(Header("sim", 0, 0), request_id, policy, plan_id, revision, "a0", step)
+
+
 def react(bus: Bus, request_id: str, policy: str, plan_id: str, revision: int, step: str = "") -> None:
     """Publish a reaction request at the plan's first action (and ``step``), like the reactivity service."""
-    header = Header(robot="sim", seq=0, stamp_ns=0)
-    request = ReactionRequest(header, request_id, policy, plan_id, revision, "a0", step)
-    bus.publisher(REACTION).publish(request)
+    bus.publisher(REACTION).publish(reaction(request_id, policy, plan_id, revision, step))
 
 
 def test_a_reaction_to_a_published_plan_gets_a_plan_update_and_an_applied_result(stack):
@@ -185,6 +209,41 @@ def test_a_reaction_to_a_published_plan_gets_a_plan_update_and_an_applied_result
     assert old.status == "not_applicable" and "is at revision 1" in old.reason and "revision 0" in old.reason
     assert unknown.status == "not_applicable" and "unknown plan 'plan-nobody'" in unknown.reason
     assert results.get("x-halt") is None and updates.get("x-old") is None, "the executor handles exec.halt"
+
+
+def test_the_planner_holds_the_plans_used_last_and_says_when_a_reaction_names_an_evicted_one(stack):
+    results = Answers(stack.bus, [POLICY_RESULT])
+    for k in (1, 2):
+        ask(stack.bus, f"r-held-{k}", ON_COASTER)
+    first, second = stack.answers.wait("r-held-1"), stack.answers.wait("r-held-2")
+    react(stack.bus, "x-held-1", "geom.replan", first.plan_id, 0, "a0.approach")
+    assert results.wait("x-held-1").status == "applied", "the first plan is now the one used last"
+    ask(stack.bus, "r-held-3", ON_COASTER)
+    third = stack.answers.wait("r-held-3")
+    for request_id, plan in (("x-gone", second), ("x-first", first), ("x-third", third)):
+        react(stack.bus, request_id, "geom.replan", plan.plan_id, 9)
+    gone, kept_first, kept_third = (results.wait(r) for r in ("x-gone", "x-first", "x-third"))
+    assert gone.status == "not_applicable"
+    limit = f"plan {second.plan_id!r} is no longer held (the planner keeps the last {MAX_PLANS} plans)"
+    assert gone.reason == limit
+    assert "is at revision 1" in kept_first.reason and "is at revision 0" in kept_third.reason
+
+
+def test_the_plan_store_evicts_the_plan_used_least_recently_and_remembers_that_it_did():
+    store = PlanStore(2)
+    plans = {name: Plan(Header("sim", 0, 0), name, 0, ON_COASTER, []) for name in ("p1", "p2", "p3")}
+    store.keep(plans["p1"])
+    store.keep(plans["p2"])
+    assert store.latest("p1", 0) is plans["p1"], "a use: p2 is now the least recent"
+    store.keep(plans["p3"])
+    assert len(store) == 2 and store.latest("p3", 0) is plans["p3"]
+    with pytest.raises(NotApplicableError, match=r"'p2' is no longer held \(the planner keeps the last 2"):
+        store.latest("p2", 0)
+    with pytest.raises(NotApplicableError, match=r"plan 'p9'; plans held, most recently used first: p3, p1$"):
+        store.latest("p9", 0)
+    store.keep(msgspec.structs.replace(plans["p1"], revision=1))
+    with pytest.raises(NotApplicableError, match=r"'p1' is at revision 1, the request is for revision 0"):
+        store.latest("p1", 0)
 
 
 def test_a_goal_naming_an_unknown_object_fails_in_the_input_layer_naming_it(stack):
@@ -295,4 +354,63 @@ def test_planner_errors_map_to_the_layer_that_raised_them():
     assert failure_of(MalformedGoalError("the goal is empty")) == Failure("input")
     assert failure_of(NoSymbolicPlanError("no plan", [], [], [])) == Failure("symbolic")
     assert failure_of(DomainError("object of unknown type")) == Failure("symbolic")
-    assert failure_of(RuntimeError("a bug")) == Failure("geometric")
+    assert failure_of(RuntimeError("a bug")) == Failure("internal")
+
+
+@pytest.fixture
+def planner_here(router, bus) -> Iterator[PlannerService]:
+    """A planner service running in this process on the test's router, fed the coaster scene's start
+    (the twin's observed state and world, published by the test), so a fault can be injected into it."""
+    config = PlannerConfig(bus=BusConfig(router=router), twin_timeout_s=600.0)
+    sim = Sim("coaster", 0)
+    sim.inject(SetNoise())
+    header = Header("sim", 0, sim.time_ns)
+    with Bus(config.bus, "sim", "planner") as service_bus:
+        service = PlannerService(config, service_bus)
+        service.setup()
+        stop = threading.Event()
+        thread = threading.Thread(target=service.run, args=(stop,), name="planner-under-test")
+        thread.start()
+        try:
+            observed, world = bus.publisher(OBSERVED), bus.publisher(WORLD)
+            wait_for(lambda: _published(observed, world, sim, header) and service.condition()[0] == "ready")
+            yield service
+        finally:
+            stop.set()
+            thread.join(timeout=ANSWER_S)
+            service.shutdown()
+
+
+def _published(observed, world, sim: Sim, header: Header) -> bool:
+    observed.publish(sim.observe(header))
+    world.publish(sim.world(header))
+    return True
+
+
+def _crash(*_args, **_kwargs):
+    raise RuntimeError("injected: the collision library failed")
+
+
+def test_an_unexpected_error_inside_the_planner_still_answers_the_request_naming_it(
+    planner_here, bus, monkeypatch, caplog
+):
+    answers, results = Answers(bus), Answers(bus, [POLICY_RESULT])
+    ask(bus, "r-fine", ON_COASTER)
+    plan = answers.wait("r-fine")
+    assert isinstance(plan, Plan), plan
+    monkeypatch.setattr(planner_here.planner, "grounding", _crash)  # plans and policies both ground
+    with caplog.at_level(logging.ERROR, logger="services.planner.service"):
+        ask(bus, "r-crash", ON_COASTER)
+        failure = answers.wait("r-crash")
+        bus.publisher(REACTION).publish(reaction("x-crash", "geom.replan", plan.plan_id, 0, "a0.approach"))
+        result = results.wait("x-crash")
+    assert isinstance(failure, PlanFailure) and failure.layer == "internal"
+    assert failure.reason.startswith("internal error: RuntimeError: injected: the collision library failed")
+    assert (result.status, result.policy) == ("not_applicable", "geom.replan")
+    assert result.reason.startswith("internal error: RuntimeError: injected: the collision library failed")
+    crashes = [r.getMessage() for r in caplog.records if r.exc_info and "crashed" in r.getMessage()]
+    assert crashes == ["plan request 'r-crash' crashed", "reaction 'x-crash' crashed"], "with tracebacks"
+    state, reason = planner_here.condition()
+    assert state == "degraded" and "'x-crash' crashed: RuntimeError" in reason
+    ask(bus, "r-after-crash", [Fact("on", ("bottle", "ceiling"))])
+    assert answers.wait("r-after-crash").layer == "input", "the planner keeps answering"

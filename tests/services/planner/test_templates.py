@@ -16,9 +16,10 @@ import pytest
 
 from common.messages import Action, Plan, Pose
 from common.robot.transforms import pose_to_arrays, quat_angle
-from services.planner.errors import DomainError
+from services.planner.errors import DomainError, GroundingError
 from services.planner.scene_model import SceneModel
 from services.planner.templates import TEMPLATES, load_template_params, template_for
+from services.planner.templates.actions import ground
 from services.planner.timing import DEFAULT_LIMITS, check_trajectory
 from services.twin.scenes.coaster import BOTTLE_HALF_HEIGHT_M, COASTER_HALF_THICKNESS_M
 from tests.services.planner.conftest import GOALS
@@ -155,6 +156,23 @@ def test_the_pour_rolls_the_cup_over_beside_and_above_the_opening(planned):
     assert quat_angle(pose_to_arrays(ee)[1], [final.w, final.x, final.y, final.z]) < 0.02
     assert [s.kind for s in pour.steps] == ["transit", "roll", "dwell"]
     assert pour.steps[-1].duration_ns == round(params.dwell_s * 1e9)
+
+
+def test_an_action_resumed_at_a_step_builds_only_the_steps_from_there_on_from_the_present_joints(
+    hybrid, planned
+):
+    observed, world, plan = planned("pour")
+    pour = plan.actions[1]
+    grounding = hybrid.grounding(observed, world, observed.facts)
+    start = grounding.q.copy()
+    resumed = ground(grounding, pour, resume_at="a1.dwell")
+    assert [s.id for s in resumed.steps] == ["a1.dwell"] and resumed.id == pour.id
+    assert resumed.steps[0].duration_ns == pour.steps[-1].duration_ns
+    np.testing.assert_array_equal(grounding.q, start)
+    with pytest.raises(
+        GroundingError, match=r"pour\(right, container, target\) .* no step a1.spill to resume at"
+    ):
+        ground(grounding, pour, resume_at="a1.spill")
 
 
 def test_every_domain_action_has_a_template(symbolic):

@@ -9,7 +9,7 @@ import pytest
 from common.errors import ConfigError
 from common.messages import Pose, Vec3
 from common.robot import load_robot
-from services.twin.scenes import SCENES, build_scene
+from services.twin.scenes import SCENES, build_scene, scene_goal
 from services.twin.scenes.base import TABLE_TOP_Z
 from tests.services.twin.scripted import kinematics
 
@@ -53,6 +53,14 @@ def test_same_seed_same_world_other_seed_other_world(name):
     a, b, c = build_scene(name, 7, None), build_scene(name, 7, None), build_scene(name, 8, None)
     assert np.array_equal(start_state(a), start_state(b))
     assert not np.array_equal(start_state(a), start_state(c))
+
+
+@pytest.mark.parametrize("name", sorted(EXPECTED))
+def test_each_scene_asks_for_true_goal_facts_about_its_own_objects(name):
+    goal = scene_goal(name)
+    assert goal and goal == build_scene(name, 3, None).goal, "the goal does not depend on the seed"
+    assert all(fact.value for fact in goal)
+    assert {arg for fact in goal for arg in fact.args} <= set(build_scene(name, 0, None).objects)
 
 
 def test_unknown_scene_is_refused_listing_the_scenes():

@@ -1,0 +1,158 @@
+"""geom.adapt: the rest of the path corrected for an object that slipped in the hand or a moved support.
+
+Every update is replayed in the scene as the observed state has it (joins, limits, collisions with what
+each hand holds); where the object ends up at each step is computed from the update's joints by FK.
+"""
+
+from __future__ import annotations
+
+import msgspec
+import numpy as np
+import pytest
+
+from common.messages import Fact, MoveObject, ObjectInHandOffset, Plan, Pose, Quat, Trigger, Vec3
+from common.robot.transforms import compose, inverse, pose_to_arrays, quat_angle
+from services.planner.errors import NotApplicableError
+from services.planner.policies import Policies
+from tests.services.planner.conftest import GOALS, H, observe
+from tests.services.planner.test_policies import Situation, replay, request, run_first_action
+
+TILT = Quat(0.9962, 0.0, 0.0872, 0.0)
+"""About 10 degrees about the hand's y."""
+
+
+@pytest.fixture(scope="module")
+def policies(hybrid) -> Policies:
+    return Policies(hybrid)
+
+
+def object_at_end(hybrid, step, in_hand: Pose) -> Pose:
+    """Where the held object is when ``step``'s trajectory ends, held ``in_hand``."""
+    return compose(hybrid.kinematics.fk(step.arm, step.trajectory.points[-1].positions), in_hand)
+
+
+def assert_same_pose(a: Pose, b: Pose, metres: float, radians: float, what: str) -> None:
+    (pa, qa), (pb, qb) = pose_to_arrays(a), pose_to_arrays(b)
+    assert np.linalg.norm(pa - pb) <= metres, (what, pa, pb)
+    assert quat_angle(qa, qb) <= radians, (what, qa, qb)
+
+
+def in_hand_trigger(plan: Plan, observed, name: str = "container", arm: str = "right") -> Trigger:
+    """What the in_hand monitor states: the object's observed pose and where the planned grasp puts it."""
+    planned = plan.actions[1].steps[0].expected_in_hand[name]
+    expected = compose(observed.end_effectors[arm], planned)
+    seen = observed.objects[name]
+    offset = pose_to_arrays(seen)[0] - pose_to_arrays(expected)[0]
+    return Trigger(
+        "in_hand",
+        f"m-{name}",
+        {"object": name, "hand": arm},
+        offsets={name: Pose(position=Vec3(*offset))},
+        observed={name: seen},
+        expected={name: expected},
+    )
+
+
+@pytest.fixture
+def slid_and_tilted(scene_start, planned) -> Situation:
+    """The pour scene after the pick, the container 3 cm along the hand's z and tilted 10 degrees in it."""
+    plan = planned("pour").plan
+    sim = scene_start("pour")
+    run_first_action(sim, plan)
+    sim.inject(ObjectInHandOffset("container", Pose(position=Vec3(0.0, 0.0, 0.03), orientation=TILT)))
+    sim.step(100)
+    observed, world = observe(sim)
+    return Situation(plan, observed, world, request("geom.adapt", plan, [in_hand_trigger(plan, observed)]))
+
+
+def test_the_container_follows_its_planned_path_although_it_slipped_and_tilted_in_the_hand(
+    hybrid, policies, slid_and_tilted
+):
+    plan, observed, world, adapt = slid_and_tilted
+    update = policies.answer(adapt, plan, observed, world)
+    assert (update.from_action, update.from_step) == ("a1", "a1.carry")
+    held = compose(inverse(observed.end_effectors["right"]), observed.objects["container"])
+    new_steps = [s for a in update.actions for s in a.steps]
+    old_steps = {s.id: s for a in plan.actions for s in a.steps}
+    moved = 0
+    for step in new_steps:
+        old = old_steps[step.id]
+        if step.trajectory is None or step.arm != "right" or "container" not in old.expected_in_hand:
+            continue
+        planned = object_at_end(hybrid, old, old.expected_in_hand["container"])
+        assert_same_pose(object_at_end(hybrid, step, held), planned, 2e-3, 0.02, step.id)
+        assert_same_pose(step.expected_in_hand["container"], held, 1e-4, 1e-3, step.id)
+        moved += 1
+    assert moved >= 2
+    replay(hybrid, slid_and_tilted, update, world)
+
+
+@pytest.fixture
+def coaster_moved(hybrid, scene_start) -> tuple[Situation, np.ndarray]:
+    """The coaster scene planned to put the bottle on the coaster and the arm home; after the pick the
+    coaster moved by ``delta``; the object_localization trigger for it, at the place."""
+    sim = scene_start("coaster")
+    observed, world = observe(sim)
+    goal = [*GOALS["coaster"], Fact("at_home", ("right",))]
+    plan = hybrid.plan(observed, world, goal, header=H, plan_id="plan-coaster-home")
+    assert [a.name for a in plan.actions] == ["pick", "place", "home"]
+    run_first_action(sim, plan)
+    before = sim.observe(H).objects["coaster"]
+    delta = np.array([0.03, -0.02, 0.0])
+    sim.inject(MoveObject("coaster", delta=Vec3(*delta)))
+    sim.step(100)
+    observed, world = observe(sim)
+    trigger = Trigger(
+        "object_localization",
+        "m-coaster",
+        {"object": "coaster"},
+        observed={"coaster": observed.objects["coaster"]},
+        expected={"coaster": before},
+    )
+    return Situation(plan, observed, world, request("geom.adapt", plan, [trigger])), delta
+
+
+def test_a_moved_coaster_is_followed_by_the_hand_that_places_the_bottle_on_it(
+    hybrid, policies, coaster_moved
+):
+    situation, delta = coaster_moved
+    plan, observed, world, adapt = situation
+    update = policies.answer(adapt, plan, observed, world)
+    place = update.actions[0]
+    old = {s.id: s for s in plan.actions[1].steps}
+    lower = next(s for s in place.steps if s.id.endswith("lower"))
+    moved = (
+        pose_to_arrays(lower.commanded_ee["right"])[0]
+        - pose_to_arrays(old[lower.id].commanded_ee["right"])[0]
+    )
+    np.testing.assert_allclose(moved, delta, atol=2e-3)
+    release = next(s for s in place.steps if s.releases == ["bottle"])
+    after = place.steps[place.steps.index(release) + 1]
+    bottle = pose_to_arrays(after.expected_objects["bottle"])[0]
+    planned = pose_to_arrays(old[after.id].expected_objects["bottle"])[0]
+    np.testing.assert_allclose(bottle - planned, delta, atol=2e-3)
+    assert_same_pose(after.expected_objects["coaster"], observed.objects["coaster"], 1e-9, 1e-9, "coaster")
+    replay(hybrid, situation, update, world)
+
+
+def test_the_transit_home_blends_back_onto_the_planned_joints(policies, coaster_moved):
+    situation, _ = coaster_moved
+    plan, observed, world, adapt = situation
+    home = policies.answer(adapt, plan, observed, world).actions[-1]
+    assert home.name == "home"
+    (new,), (old,) = (a.steps for a in (home, plan.actions[-1]))
+    assert new.trajectory.points[0].positions != old.trajectory.points[0].positions
+    np.testing.assert_allclose(
+        new.trajectory.points[-1].positions, old.trajectory.points[-1].positions, atol=1e-9
+    )
+
+
+def test_no_offset_of_a_held_or_free_object_is_not_applicable_naming_what_the_triggers_said(
+    policies, slid_and_tilted
+):
+    plan, observed, world, adapt = slid_and_tilted
+    elsewhere = Trigger("in_hand", "m", offsets={"nothing": Pose()})
+    with pytest.raises(
+        NotApplicableError, match=r"no trigger of the request states one \(objects named: none\)"
+    ):
+        policies.answer(msgspec.structs.replace(adapt, triggers=[elsewhere]), plan, observed, world)
