@@ -63,6 +63,7 @@ __all__ += [
     "GeometryError",
     "GoalInCollisionError",
     "IkFailedError",
+    "MalformedObjectError",
     "NoPathError",
     "OutOfLimitsError",
     "PathInCollisionError",
@@ -74,6 +75,10 @@ __all__ += [
 
 class GeometryError(PlannerError):
     """A geometric query or motion could not be answered: the message says which input and why."""
+
+
+class MalformedObjectError(GeometryError):
+    """An object of the world description has no collision shape: unknown shape, or wrong sizes."""
 
 
 class UnknownBodyError(GeometryError):

@@ -36,7 +36,7 @@ import pinocchio as pin
 from common.messages import ObjectDescription, ObjectPart, Pose, WorldDescription
 from common.robot import Kinematics
 from common.robot.transforms import IDENTITY, pose_to_matrix
-from services.planner.errors import GeometryError, UnknownBodyError
+from services.planner.errors import GeometryError, MalformedObjectError, UnknownBodyError
 
 __all__ = ["Contact", "SceneModel", "coal_shape"]
 
@@ -89,19 +89,25 @@ def coal_shape(shape: str, size: list[float]) -> coal.CollisionGeometry:
 
     A ``mesh`` object is described by its bounding half extents, so it becomes that box.
     """
-    try:
-        match shape:
-            case "box" | "mesh":
-                return coal.Box(*(2.0 * np.asarray(size[:3], dtype=float)))
-            case "sphere":
-                return coal.Sphere(size[0])
-            case "cylinder":
-                return coal.Cylinder(size[0], 2.0 * size[1])
-            case "capsule":
-                return coal.Capsule(size[0], 2.0 * size[1])
-    except IndexError:
-        raise GeometryError(f"a {shape} needs more size values than {size}") from None
-    raise GeometryError(f"shape {shape!r} has no collision primitive; shapes: box, sphere, cylinder, capsule")
+    needed = {"box": 3, "mesh": 3, "sphere": 1, "cylinder": 2, "capsule": 2}
+    if shape not in needed:
+        raise MalformedObjectError(
+            f"shape {shape!r} has no collision primitive; shapes: box, sphere, cylinder, capsule"
+        )
+    values = np.asarray(size, dtype=float)
+    if len(values) < needed[shape] or not (np.all(np.isfinite(values)) and np.all(values > 0)):
+        raise MalformedObjectError(
+            f"a {shape} needs {needed[shape]} positive size values (MuJoCo's convention), got {list(size)}"
+        )
+    match shape:
+        case "box" | "mesh":
+            return coal.Box(*(2.0 * values[:3]))
+        case "sphere":
+            return coal.Sphere(values[0])
+        case "cylinder":
+            return coal.Cylinder(values[0], 2.0 * values[1])
+        case _:
+            return coal.Capsule(values[0], 2.0 * values[1])
 
 
 class SceneModel:
@@ -298,9 +304,11 @@ class SceneModel:
                 geom = self.geometry.geometryObjects[ids[-1]]
                 geom.parentJoint, geom.parentFrame, geom.placement = 0, 0, root * local
             else:
-                geom = pin.GeometryObject(
-                    f"{obj.name}[{k}]", 0, 0, root * local, coal_shape(part.shape, part.size)
-                )
+                try:
+                    shape = coal_shape(part.shape, part.size)
+                except MalformedObjectError as error:
+                    raise MalformedObjectError(f"object {obj.name!r} (part {k}): {error}") from None
+                geom = pin.GeometryObject(f"{obj.name}[{k}]", 0, 0, root * local, shape)
                 ids.append(self.geometry.addGeometryObject(geom))
             locals_.append(local)
             self._owners.append(_Owner(obj.name))

@@ -75,6 +75,7 @@ from services.planner.errors import (
     GroundingError,
     MalformedFactError,
     MalformedGoalError,
+    MalformedObjectError,
     NoSymbolicPlanError,
     NotApplicableError,
     PlannerError,
@@ -119,12 +120,12 @@ class Failure(NamedTuple):
 def failure_of(error: Exception) -> Failure:
     """The layer (and failed action and step) of an error raised while planning.
 
-    Malformed goals and facts are the request's fault (``input``); no action
+    Malformed goals, facts and world objects are the input's fault (``input``); no action
     sequence is ``symbolic``; a step that cannot be grounded names its action
     and step (``geometric``); a domain that cannot state the problem is
     ``symbolic``. Anything else is a fault of the planner itself (``internal``).
     """
-    if isinstance(error, (MalformedGoalError, MalformedFactError)):
+    if isinstance(error, (MalformedGoalError, MalformedFactError, MalformedObjectError)):
         return Failure("input")
     if isinstance(error, NoSymbolicPlanError):
         return Failure("symbolic")

@@ -4,11 +4,12 @@ from __future__ import annotations
 
 import time
 
+import msgspec
 import numpy as np
 import pytest
 
 from common.messages import Header, Pose, Vec3, WorldDescription
-from services.planner.errors import GeometryError, UnknownBodyError
+from services.planner.errors import GeometryError, MalformedObjectError, UnknownBodyError
 from services.planner.scene_model import SceneModel
 from services.twin.scenes import SCENES
 from services.twin.scenes.base import TABLE_TOP_Z
@@ -151,3 +152,15 @@ def test_unknown_objects_and_bad_requests_are_named(scene_start, kinematics):
         model.detach("plug", model.q_full())
     with pytest.raises(UnknownBodyError, match="'shelf'"):
         model.allow("shelf", "right")
+
+
+def test_an_object_without_a_collision_shape_is_refused_naming_it(scene_start, kinematics):
+    world = world_of(scene_start, "plug")
+    flat = msgspec.structs.replace(world.objects[0], shape="box", size=[0.1])
+    with pytest.raises(
+        MalformedObjectError, match=rf"object '{flat.name}' .*box needs 3 positive size values"
+    ):
+        SceneModel(kinematics, msgspec.structs.replace(world, objects=[flat, *world.objects[1:]]))
+    odd = msgspec.structs.replace(world.objects[0], shape="torus", size=[0.1])
+    with pytest.raises(MalformedObjectError, match="shape 'torus' has no collision primitive"):
+        SceneModel(kinematics, msgspec.structs.replace(world, objects=[odd, *world.objects[1:]]))
