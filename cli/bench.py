@@ -77,6 +77,20 @@ def planner(
     _show(figures if as_json else table_rows(figures), as_json, "rtamp bench planner")
 
 
+@bench_app.command("executor")
+def executor(
+    as_json: Annotated[bool, typer.Option("--json", help="print the figures as JSON")] = False,
+    samples: Annotated[int, typer.Option(help="observed states per rate for the rate and jitter")] = 1000,
+    updates: Annotated[int, typer.Option(help="plan updates per rate for the update latency")] = 100,
+    rates: Annotated[str, typer.Option(help="observe rates in Hz, comma-separated")] = "100,500",
+) -> None:
+    """Expected-state rate and jitter per observe rate; plan update to first setpoint against a round trip."""
+    from benchmarks.executor import run
+
+    hz = tuple(float(r) for r in rates.split(","))
+    _show(run(samples=samples, updates=updates, rates=hz), as_json, "rtamp bench executor")
+
+
 def _show(figures: dict, as_json: bool, title: str) -> None:
     if as_json:
         sys.stdout.write(msgspec.json.encode(figures).decode() + "\n")

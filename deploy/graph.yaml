@@ -39,7 +39,8 @@ processes:
 
   planner:
     command: $python -m services.planner
-    subscribes: [operator/plan_request, twin/observed, twin/world, reactivity/reaction]
+    subscribes: [operator/plan_request, executor/plan_request, twin/observed, twin/world,
+                 reactivity/reaction]
     publishes:
       - planner/plan: Plan
       - planner/update: PlanUpdate
@@ -48,15 +49,18 @@ processes:
 
   executor:
     command: $python -m services.executor
-    subscribes: [planner/plan, planner/update, twin/observed, reactivity/reaction, operator/answer]
+    subscribes: [planner/plan, planner/plan_failure, planner/update, planner/policy_result, twin/observed,
+                 twin/world, twin/command_result, reactivity/reaction, reactivity/event, operator/answer]
     publishes:
       - executor/joint_command: JointTrajectorySegment
       - executor/gripper_command: GripperCommand
       - executor/expected: ExpectedState
       - executor/step_event: StepEvent
+      - executor/plan_event: PlanEvent
       - executor/monitor_command: MonitorCommand
       - executor/update_result: PlanUpdateResult
       - executor/operator_request: OperatorRequest
+      - executor/plan_request: PlanRequest
       - executor/tick_ack: TickAck
 
   reactivity:

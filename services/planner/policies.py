@@ -31,8 +31,6 @@ from __future__ import annotations
 
 from collections.abc import Callable
 
-import msgspec
-
 from common.messages import (
     Action,
     Header,
@@ -53,7 +51,7 @@ from services.planner.reachability import at_home_facts
 from services.planner.symbolic import free_facts
 from services.planner.templates.actions import ground
 
-__all__ = ["POLICY_NAMES", "NotApplicableError", "Policies", "spliced"]
+__all__ = ["POLICY_NAMES", "NotApplicableError", "Policies"]
 
 POLICY_NAMES = ("geom.adapt", "geom.replan", "symb.replan")
 """The policies the planner answers; the executor handles the others."""
@@ -173,10 +171,3 @@ def _update(request: ReactionRequest, plan: Plan, actions: list[Action]) -> Plan
         from_step=action.steps[first].id,
         actions=actions,
     )
-
-
-def spliced(plan: Plan, update: PlanUpdate) -> Plan:
-    """``plan`` as ``update`` leaves it: its actions before ``from_action``, then the update's actions."""
-    keep = [a.id for a in plan.actions].index(update.from_action)
-    actions = [*plan.actions[:keep], *update.actions]
-    return msgspec.structs.replace(plan, revision=update.revision, actions=actions)

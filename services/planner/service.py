@@ -58,6 +58,7 @@ from common.messages import (
     WorldDescription,
 )
 from common.messages.plan import FailureLayer
+from common.plans import spliced
 from common.runtime import Service, State
 from common.topics import (
     EXECUTOR_PLAN_REQUEST,
@@ -81,7 +82,7 @@ from services.planner.errors import (
     PlannerError,
 )
 from services.planner.hybrid import HybridPlanner
-from services.planner.policies import POLICY_NAMES, Policies, spliced
+from services.planner.policies import POLICY_NAMES, Policies
 
 __all__ = ["Failure", "PlanStore", "PlannerConfig", "PlannerService", "failure_of"]
 

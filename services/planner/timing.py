@@ -1,19 +1,33 @@
 """Time-parameterise a joint path within per-joint velocity and acceleration limits.
 
 The trajectory passes through every waypoint, at rest at both ends, and
-carries a velocity at each point, so whoever follows it (the twin's
-:mod:`~services.twin.trajectory`) runs a cubic Hermite curve between points.
+carries a velocity at each point, so whoever follows it (the twin, through
+:mod:`common.trajectory`) runs a cubic Hermite curve between points.
 The limits are met on that curve, not only at the points: between two points
 a Hermite cubic's velocity is a quadratic and its acceleration a line, so both
 maxima are exact (:func:`segment_extremes`).
 
-Scheme (iterative, like MoveIt's parabolic time parameterisation): each segment
-starts as short as the velocity limit allows; the velocity at an inner
-waypoint is, per joint, the harmonic mean of the slopes on both sides (zero
-where the joint turns back, which keeps the curve from overshooting); every
-segment whose curve breaks a limit is stretched by how far it breaks it; repeat
-until none does. Stretching a segment only lowers the velocities beside it, so
-this converges.
+Two schemes, and the faster result is kept (both end within the limits on
+the curve):
+
+- *harmonic* (iterative, like MoveIt's parabolic time parameterisation): each
+  segment starts as short as the velocity limit allows; the velocity at an
+  inner waypoint is, per joint, the harmonic mean of the slopes on both sides
+  (zero where the joint turns back, which keeps the curve from overshooting);
+  every segment whose curve breaks a limit is stretched by how far it breaks
+  it; repeat until none does. Stretching a segment only lowers the velocities
+  beside it, so this converges. It handles sharp corners (OMPL paths) well,
+  but on a path of many short segments (a Cartesian line sampled every
+  centimetre) every segment starts and ends slow, and the motion takes several
+  times longer than it needs.
+- *profiled*: a path speed along the waypoints, as fast as the velocity limits
+  allow at each waypoint and constant acceleration within each segment
+  (forward and backward passes, at rest at both ends), with each waypoint's
+  joint velocities the path speed times the path's direction there (zero for
+  a joint that turns back); a segment whose curve still breaks a limit lowers
+  the speed at its ends and its acceleration, and the passes run again. A
+  constant-acceleration segment is exactly a cubic Hermite curve, so a straight
+  line of any number of points takes about the time-optimal rest-to-rest time.
 """
 
 from __future__ import annotations
@@ -60,8 +74,9 @@ class Limits:
         return cls((velocity,) * joints, (acceleration,) * joints)
 
 
-DEFAULT_LIMITS = Limits(velocity=(1.0,) * 4 + (1.5,) * 3, acceleration=(2.0,) * 4 + (3.0,) * 3)
-"""OpenArm arm joints 1-4 and 5-7: moderate, as the wrist servos lag in fast moves (ARCHITECTURE §8)."""
+DEFAULT_LIMITS = Limits(velocity=(1.0,) * 7, acceleration=(2.0,) * 4 + (3.0,) * 3)
+"""OpenArm arm joints 1-4 and 5-7: moderate, as the wrist servos lag in fast moves (ARCHITECTURE §8); 1 rad/s
+is also 0.01 rad per 100 Hz control period, the most the executor may change a command in one period."""
 
 
 def time_parameterise(
@@ -74,16 +89,84 @@ def time_parameterise(
             list(joint_names), [TrajectoryPoint(0, path[0].tolist(), [0.0] * len(path[0]))]
         )
     vmax, amax = _SAFETY * np.asarray(limits.velocity), _SAFETY * np.asarray(limits.acceleration)
+    timed = [scheme(path, vmax, amax) for scheme in (_harmonic, _profiled)]
+    found = [t for t in timed if t is not None]
+    if not found:
+        raise TimingError(
+            f"time parameterisation did not converge in {_MAX_ROUNDS} rounds ({len(path)} points)"
+        )
+    points, velocities, durations = min(found, key=lambda t: t[2].sum())
+    return _trajectory(joint_names, points, velocities, durations)
+
+
+Timed = tuple[np.ndarray, np.ndarray, np.ndarray]
+"""Waypoints ``(n, j)``, their velocities ``(n, j)`` and the segment durations ``(n-1,)`` (s)."""
+
+
+def _harmonic(path: np.ndarray, vmax: np.ndarray, amax: np.ndarray) -> Timed | None:
     delta = np.diff(path, axis=0)
     durations = np.max(np.abs(delta) / vmax, axis=1)
     for _ in range(_MAX_ROUNDS):
         velocities = _waypoint_velocities(delta, durations)
-        peak_v, peak_a = segment_extremes(path, velocities, durations)
-        stretch = np.maximum(np.max(peak_v / vmax, axis=1), np.sqrt(np.max(peak_a / amax, axis=1)))
+        stretch = _stretch(path, velocities, durations, vmax, amax)
         if np.all(stretch <= 1.0):
-            return _trajectory(joint_names, path, velocities, durations)
+            return path, velocities, durations
         durations = np.where(stretch > 1.0, durations * np.maximum(stretch, 1.01), durations)
-    raise TimingError(f"time parameterisation did not converge in {_MAX_ROUNDS} rounds ({len(path)} points)")
+    return None
+
+
+def _profiled(path: np.ndarray, vmax: np.ndarray, amax: np.ndarray) -> Timed | None:
+    if len(path) == 2:
+        path = np.stack([path[0], 0.5 * (path[0] + path[1]), path[1]])  # room to speed up and slow down
+    delta = np.diff(path, axis=0)
+    length = np.abs(delta).max(axis=1)
+    direction = delta / length[:, None]
+    tangents = _tangents(direction)
+    with np.errstate(divide="ignore"):
+        accel = np.min(amax / np.abs(direction), axis=1)
+        along = np.min(vmax / np.abs(direction), axis=1)
+        cap = np.min(vmax / np.abs(tangents), axis=1)
+    cap[1:-1] = np.minimum(cap[1:-1], np.minimum(along[:-1], along[1:]))
+    cap[0] = cap[-1] = 0.0
+    for _ in range(_MAX_ROUNDS):
+        speed = _passes(cap, accel, length)
+        durations = 2.0 * length / np.maximum(speed[:-1] + speed[1:], 1e-9)
+        velocities = tangents * speed[:, None]
+        stretch = _stretch(path, velocities, durations, vmax, amax)
+        if np.all(stretch <= 1.0):
+            return path, velocities, durations
+        bad = np.flatnonzero(stretch > 1.0)
+        slower = np.maximum(stretch[bad], 1.01)
+        cap[bad] = np.minimum(cap[bad], speed[bad] / slower)
+        cap[bad + 1] = np.minimum(cap[bad + 1], speed[bad + 1] / slower)
+        accel[bad] /= slower
+    return None
+
+
+def _tangents(direction: np.ndarray) -> np.ndarray:
+    """The path's direction at each waypoint: zero at the ends and for a joint that turns back there."""
+    inner = 0.5 * (direction[:-1] + direction[1:])
+    inner[direction[:-1] * direction[1:] <= 0] = 0.0
+    zeros = np.zeros((1, direction.shape[1]))
+    return np.concatenate([zeros, inner, zeros])
+
+
+def _passes(cap: np.ndarray, accel: np.ndarray, length: np.ndarray) -> np.ndarray:
+    """The fastest path speed at each waypoint within ``cap`` that constant accelerations reach."""
+    speed = cap.copy()
+    for k in range(len(length)):
+        speed[k + 1] = min(speed[k + 1], np.sqrt(speed[k] ** 2 + 2.0 * accel[k] * length[k]))
+    for k in range(len(length) - 1, -1, -1):
+        speed[k] = min(speed[k], np.sqrt(speed[k + 1] ** 2 + 2.0 * accel[k] * length[k]))
+    return speed
+
+
+def _stretch(
+    path: np.ndarray, velocities: np.ndarray, durations: np.ndarray, vmax: np.ndarray, amax: np.ndarray
+) -> np.ndarray:
+    """How far (ratio) each segment's curve breaks the limits, as a factor on its duration."""
+    peak_v, peak_a = segment_extremes(path, velocities, durations)
+    return np.maximum(np.max(peak_v / vmax, axis=1), np.sqrt(np.max(peak_a / amax, axis=1)))
 
 
 def _distinct(path: np.ndarray, joints: int, limited: int) -> np.ndarray:

@@ -25,7 +25,7 @@ from common.robot.transforms import (
     slerp,
 )
 from services.twin.errors import InjectionError
-from services.twin.scenes.base import Scene
+from services.twin.scenes.base import Scene, SceneObject
 
 __all__ = ["Biases", "ObjectMover", "checked_pose", "in_hand_pose"]
 
@@ -79,6 +79,8 @@ class ObjectMover:
         self._model = model
         self._movable = scene.movable
         self._slides: dict[str, _Slide] = {}
+        self._granules = np.array([model.body(name).id for name in scene.granules], dtype=int)
+        self._reach = {name: _reach(obj) for name, obj in scene.objects.items()}
 
     def require(self, name: str) -> None:
         """Refuse a name that is not a movable object of the scene, listing the ones that are."""
@@ -94,10 +96,43 @@ class ObjectMover:
     def teleport(
         self, data: mujoco.MjData, name: str, pose: tuple[np.ndarray, np.ndarray], *, stop: bool
     ) -> None:
-        """Put ``name`` at ``pose`` now (cancelling a slide); ``stop`` zeroes its velocity."""
+        """Put ``name`` at ``pose`` now (cancelling a slide); ``stop`` zeroes its velocity.
+
+        Granules inside the object (a cup's contents) go with it, where they sit in it: a teleport
+        is a change of where the object is, not a jerk that throws its contents out.
+        """
         self._slides.pop(name, None)
+        inside = self._contents(data, name)
+        before = self.pose(data, name)
         self._write(data, name, pose, np.zeros(3) if stop else None)
+        for body in inside:
+            self._carry(data, int(body), before, pose)
         mujoco.mj_forward(self._model, data)
+
+    def _contents(self, data: mujoco.MjData, name: str) -> np.ndarray:
+        """The granules within the object's reach (its parts' farthest corner from its origin)."""
+        if not len(self._granules):
+            return self._granules
+        centre = data.xpos[self._model.body(name).id]
+        distance = np.linalg.norm(data.xpos[self._granules] - centre, axis=1)
+        return self._granules[distance <= self._reach[name]]
+
+    def _carry(
+        self,
+        data: mujoco.MjData,
+        body: int,
+        before: tuple[np.ndarray, np.ndarray],
+        after: tuple[np.ndarray, np.ndarray],
+    ) -> None:
+        """Move a granule rigidly with its container from ``before`` to ``after``, at rest."""
+        (p0, q0), (p1, q1) = before, after
+        turn = quat_mul(q1, quat_conjugate(q0))
+        joint = self._model.body_jntadr[body]
+        qpos, dof = self._model.jnt_qposadr[joint], self._model.jnt_dofadr[joint]
+        position, quaternion = data.qpos[qpos : qpos + 3], data.qpos[qpos + 3 : qpos + 7]
+        data.qpos[qpos : qpos + 3] = p1 + quat_rotate(turn, position - p0)
+        data.qpos[qpos + 3 : qpos + 7] = quat_normalise(quat_mul(turn, quaternion))
+        data.qvel[dof : dof + 6] = 0.0
 
     def slide(
         self, data: mujoco.MjData, name: str, end: tuple[np.ndarray, np.ndarray], t_ns: int, s: float
@@ -129,6 +164,11 @@ class ObjectMover:
         data.qpos[qpos : qpos + 3], data.qpos[qpos + 3 : qpos + 7] = position, quaternion
         if velocity is not None:
             data.qvel[dof : dof + 3], data.qvel[dof + 3 : dof + 6] = velocity, 0.0
+
+
+def _reach(obj: SceneObject) -> float:
+    """How far from its origin the object's parts reach (m): a sphere around everything inside it."""
+    return max(float(np.linalg.norm(part.pos) + np.linalg.norm(part.half_extents())) for part in obj.parts)
 
 
 class Biases:

@@ -96,12 +96,17 @@ class CoasterOutcome:
 
 @dataclass(frozen=True)
 class PlugOutcome:
-    """The plug out: its weld released and the plug at least ``min_travel_m`` from its seat."""
+    """The plug out: its weld released and the plug at least ``min_travel_m`` from its seat.
+
+    The weld is the socket's hold; once it lets go the plug is free. The travel only tells a plug that
+    came away from one whose weld went while it stayed put: a pull that stops as the plug comes free
+    (the disconnect RT's early end) leaves it 7 to 12 mm out, by how hard it held.
+    """
 
     link: PlugLink
     seat: Vec
     """The plug's seated position in the socket's frame."""
-    min_travel_m: float = 0.01
+    min_travel_m: float = 0.005
     names = ("plug_disconnected", "plug_travel_m")
 
     def measure(self, model: mujoco.MjModel, data: mujoco.MjData) -> dict[str, float]:

@@ -43,6 +43,7 @@ from common.messages import (
 )
 from common.robot import RobotDescription, load_robot
 from common.robot.transforms import pose_from_arrays
+from common.trajectory import Segment, Tracker
 from services.twin.commands import check_gripper, check_limits, check_trajectory
 from services.twin.errors import CommandError, InjectionError
 from services.twin.facts import ContactFacts
@@ -51,7 +52,6 @@ from services.twin.injection import Biases, ObjectMover, checked_pose, in_hand_p
 from services.twin.noise import Noise
 from services.twin.release import PlugRelease
 from services.twin.scenes import Scene, build_scene
-from services.twin.trajectory import Segment, Tracker
 
 __all__ = ["Sim"]
 

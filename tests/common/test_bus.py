@@ -135,10 +135,14 @@ def test_a_service_stops_cleanly_on_signal(router, tmp_path, bus, sig):
 
 
 def test_health_is_ready_once_the_service_is_up(router, tmp_path, bus):
-    proc = Proc.module("services.executor", "--router", router, log=tmp_path / "executor.log")
+    # open loop: a reactive executor is degraded while no reactivity service is alive (its fail-safe)
+    proc = Proc.module(
+        "services.executor", "--router", router, "--set", "mode=open_loop", log=tmp_path / "executor.log"
+    )
     try:
-        wait_for(lambda: bus.query(health_topic("executor").key("sim")))
-        ((key, health),) = bus.query(health_topic("executor").key("sim"))
+        key_expr = health_topic("executor").key("sim")
+        wait_for(lambda: [h for _, h in bus.query(key_expr) if h.state != "starting"])
+        ((key, health),) = bus.query(key_expr)
         assert key == "rt/sim/executor/health"
         assert health.state == "ready" and health.service == "executor" and health.pid == proc.popen.pid
     finally:

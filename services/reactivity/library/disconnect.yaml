@@ -14,7 +14,9 @@ reaction:
   timeout: [symb.replan, teleop.error]
   timeout_s: 8.0
 parameters:
+  # The OpenArm's hand lags its command about 2 mm in a free pull, and 3 to 7 mm just before a plug
+  # of 20 to 45 N (the plug scene's range) lets go; it then falls back to the free lag.
   default:
-    min_peak: 0.008
-    drop_fraction: 0.6
+    min_peak: 0.0028
+    drop_fraction: 0.45
     debounce_s: 0.02

@@ -29,10 +29,11 @@ from common.messages import (
     Vec3,
     WorldDescription,
 )
+from common.plans import spliced
 from common.robot.transforms import compose, inverse, pose_to_arrays, quat_rotate
 from services.planner.errors import NotApplicableError
 from services.planner.hybrid import HybridPlanner
-from services.planner.policies import Policies, spliced
+from services.planner.policies import Policies
 from services.planner.timing import check_trajectory
 from tests.services.planner.conftest import H, observe
 from tests.services.planner.test_hybrid import SETTLE_S

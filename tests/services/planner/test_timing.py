@@ -8,11 +8,11 @@ import pytest
 
 from common.codec import decode
 from common.messages import Header, JointTrajectory, Pose, Vec3
+from common.trajectory import Segment
 from services.planner.errors import TimingError
 from services.planner.motion import ArmMotion
 from services.planner.scene_model import SceneModel
 from services.planner.timing import DEFAULT_LIMITS, Limits, check_trajectory, hermite, time_parameterise
-from services.twin.trajectory import Segment
 from tests.services.twin.scripted import SIDE_GRASP
 
 H = Header(robot="sim", seq=0, stamp_ns=0)
@@ -65,6 +65,17 @@ def test_a_dense_smooth_path_does_not_stop_at_every_point():
     assert np.all(np.abs(inner).max(axis=1) > 0.01), "it moves through every inner point"
 
 
+@pytest.mark.parametrize("points", [2, 11, 41])
+def test_a_straight_line_takes_about_the_fastest_rest_to_rest_time_however_finely_it_is_sampled(points):
+    distance = 0.2
+    path = np.linspace(np.zeros(7), np.full(7, distance), points)
+    trajectory = time_parameterise(NAMES, path)
+    assert_within(trajectory, DEFAULT_LIMITS)
+    v, a = min(DEFAULT_LIMITS.velocity), min(DEFAULT_LIMITS.acceleration)
+    fastest = 2 * np.sqrt(distance / a) if distance < v * v / a else distance / v + v / a
+    assert trajectory.points[-1].t_ns * 1e-9 <= 1.05 * fastest
+
+
 def test_tighter_limits_give_a_slower_trajectory_within_them():
     path = np.array([[0.0] * 7, [0.5] * 7, [1.0, 0.2, 0.3, 0.4, 0.5, 0.6, 0.7]])
     fast = time_parameterise(NAMES, path)
@@ -76,7 +87,9 @@ def test_tighter_limits_give_a_slower_trajectory_within_them():
 
 def test_repeated_points_are_dropped_and_a_single_point_is_a_hold():
     path = np.array([[0.0] * 7, [0.0] * 7, [0.1] * 7, [0.1] * 7])
-    assert len(time_parameterise(NAMES, path).points) == 2
+    positions = np.array([p.positions for p in time_parameterise(NAMES, path).points])
+    np.testing.assert_allclose(positions[[0, -1]], path[[0, -1]])
+    assert np.all(np.abs(np.diff(positions, axis=0)).max(axis=1) > 0), "no point repeats"
     hold = time_parameterise(NAMES, np.zeros((3, 7)))
     assert [p.t_ns for p in hold.points] == [0]
 

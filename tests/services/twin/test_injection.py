@@ -74,6 +74,18 @@ def test_in_hand_offset_moves_the_object_relative_to_the_hand(coaster_sim):
     assert "bound(bottle, right)" in {str(f) for f in sim.observe(H).facts}
 
 
+def test_an_in_hand_offset_carries_the_cups_granules_with_it(pour_sim):
+    sim = pour_sim
+    grasp(sim, "container")
+    granules = [sim.model.body(name).id for name in sim.scene.granules]
+    in_cup = sim.data.xpos[granules] - sim.true_pose("container")[0]
+    sim.inject(ObjectInHandOffset("container", Pose(position=Vec3(0.02, 0.0, 0.0))))
+    moved = sim.data.xpos[granules] - sim.true_pose("container")[0]
+    assert np.abs(moved - in_cup).max() < 1e-6, "every granule sits where it sat in the cup"
+    steps(sim, 0.3)
+    assert sim.outcome(H).measures["granules_spilled"] == 0
+
+
 def test_in_hand_offset_of_an_object_nobody_holds_is_refused(coaster_sim):
     with pytest.raises(InjectionError, match="'bottle' is not held"):
         coaster_sim.inject(ObjectInHandOffset("bottle", Pose(position=Vec3(0.01, 0.0, 0.0))))

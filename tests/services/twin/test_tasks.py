@@ -31,8 +31,9 @@ POUR_AT = np.array([0.02, -0.08, 0.12])
 POUR_YAW_DEG = 30.0
 POUR_ROLLS_DEG = np.linspace(-20.0, -130.0, 6)
 ROLL_S = 0.4
-CUP_HIGHER_IN_HAND = ObjectInHandOffset("container", Pose(position=Vec3(0.03, 0.0, 0.0)))
-"""The cup 3 cm higher in the hand than grasped (the hand frame's x is world up in a side grasp)."""
+CUP_ASIDE_IN_HAND = ObjectInHandOffset("container", Pose(position=Vec3(0.0, -0.03, 0.0)))
+"""The cup 3 cm to the side in the hand (its y; x is world up in a side grasp): it pours past the opening's
+edge. (3 cm higher still pours in: the granules move with their cup, so the offset spills nothing itself.)"""
 
 # coaster: carry the bottle above the coaster and let it down; release it just above the coaster.
 CARRY_HEIGHT_M = 0.08
@@ -93,10 +94,10 @@ def test_scripted_pour_fills_the_target(pour_sim):
 
 
 def test_pour_with_the_cup_offset_in_hand_spills(pour_sim):
-    seen = pour(pour_sim, CUP_HIGHER_IN_HAND)
+    seen = pour(pour_sim, CUP_ASIDE_IN_HAND)
     outcome = pour_sim.outcome(H, final=True)
-    assert outcome.measures["fraction"] < 0.5, outcome.measures
-    assert outcome.measures["granules_spilled"] > 25
+    assert outcome.measures["fraction"] < 0.8, outcome.measures
+    assert outcome.measures["granules_spilled"] >= 10
     assert not outcome.success
     assert "bound(container, right)" in seen["poured"], "still held: the grasp, not the hold, deviated"
 

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from services.twin.trajectory import Segment, Tracker
+from common.trajectory import Segment, Tracker
 
 MS = 1_000_000
 

@@ -1,5 +1,10 @@
 """Joint commands over time: trajectory segments per joint, interpolated at any sim instant.
 
+The one definition of how a commanded trajectory is followed: the twin
+interpolates its servo set points with it, and the executor evaluates the same
+segments to know what it commanded at any instant (the expected end-effector
+poses, the start of a join or splice).
+
 Each joint has a timeline of segments. A new segment for a joint replaces the
 old one from the new segment's start on (whatever the old one planned after
 that instant is dropped), so a splice is just a new segment. Between points a
@@ -14,6 +19,8 @@ from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
+
+from common.messages import JointTrajectory
 
 __all__ = ["Segment", "Tracker"]
 
@@ -30,6 +37,15 @@ class Segment:
     @classmethod
     def constant(cls, start_ns: int, positions: Sequence[float]) -> Segment:
         return cls(start_ns, np.zeros(1), np.asarray(positions, dtype=float)[None, :])
+
+    @classmethod
+    def of(cls, start_ns: int, trajectory: JointTrajectory) -> Segment:
+        """``trajectory`` as a segment from ``start_ns`` (its points as they are; nothing is checked)."""
+        points = trajectory.points
+        times = np.array([p.t_ns for p in points], dtype=float)
+        positions = np.array([p.positions for p in points], dtype=float)
+        velocities = np.array([p.velocities for p in points], dtype=float) if points[0].velocities else None
+        return cls(start_ns, times, positions, velocities)
 
     @property
     def end_ns(self) -> int:
@@ -52,6 +68,29 @@ class Segment:
         v0, v1 = self.velocities[k] * span * 1e-9, self.velocities[k + 1] * span * 1e-9
         s2, s3 = s * s, s * s * s
         return (2 * s3 - 3 * s2 + 1) * p0 + (s3 - 2 * s2 + s) * v0 + (-2 * s3 + 3 * s2) * p1 + (s3 - s2) * v1
+
+    def velocity_at(self, t_ns: int) -> np.ndarray:
+        """Commanded velocities ``(j,)`` (rad/s) at sim time ``t_ns``: the derivative of :meth:`at`.
+
+        Zero outside the segment's points (it holds its ends); inside a linear
+        piece, its slope.
+        """
+        tau = t_ns - self.start_ns
+        times = self.times_ns
+        if tau <= times[0] or tau >= times[-1]:
+            return np.zeros(self.positions.shape[1])
+        k = int(np.searchsorted(times, tau, side="right")) - 1
+        span = times[k + 1] - times[k]
+        s = (tau - times[k]) / span
+        p0, p1 = self.positions[k], self.positions[k + 1]
+        if self.velocities is None:
+            return (p1 - p0) / (span * 1e-9)
+        v0, v1 = self.velocities[k] * span * 1e-9, self.velocities[k + 1] * span * 1e-9
+        s2 = s * s
+        ds = (
+            (6 * s2 - 6 * s) * p0 + (3 * s2 - 4 * s + 1) * v0 + (-6 * s2 + 6 * s) * p1 + (3 * s2 - 2 * s) * v1
+        )
+        return ds / (span * 1e-9)
 
 
 class Tracker:
@@ -104,8 +143,11 @@ class Tracker:
         """Commanded positions of ``joints`` at ``t_ns`` as the timelines stand now (no pruning)."""
         out = np.empty(len(joints))
         for k, name in enumerate(joints):
-            timeline = self._timelines[self.index[name]]
-            active = [entry for entry in timeline if entry[0].start_ns <= t_ns] or timeline[:1]
-            segment, column = active[-1]
+            segment, column = self._active(name, t_ns)
             out[k] = segment.at(t_ns)[column]
         return out
+
+    def _active(self, name: str, t_ns: int) -> tuple[Segment, int]:
+        timeline = self._timelines[self.index[name]]
+        active = [entry for entry in timeline if entry[0].start_ns <= t_ns] or timeline[:1]
+        return active[-1]

@@ -1,0 +1,56 @@
+"""The executor's settings and the status it reports (the Runner's contract types)."""
+
+from __future__ import annotations
+
+from typing import Annotated, Literal, NamedTuple
+
+import msgspec
+
+from common.errors import ConfigError
+from common.messages import OperatorRequest
+
+__all__ = ["Mode", "RunnerConfig", "RunnerStatus", "State"]
+
+Mode = Literal["open_loop", "between_steps", "reactive"]
+State = Literal["idle", "running", "holding", "halted", "paused", "finished", "aborted", "failed"]
+Positive = Annotated[float, msgspec.Meta(gt=0)]
+
+
+class RunnerConfig(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_fields=True):
+    """How the executor runs plans.
+
+    ``max_step_rad`` is the largest change of a joint's command in one control
+    period (``control_period_s``, the twin's observe period) at a join or
+    splice; ``pending_timeout_s`` (sim time) is how long the arms wait for a
+    plan update (or a ``between_steps`` plan) before an operator is asked;
+    ``after_halt`` is what follows a halt whose cause cleared. The tolerances
+    are ``between_steps``'s, for an object's observed pose against the one the
+    next action expects (m, rad).
+    """
+
+    robot: str = "sim"
+    mode: Mode = "reactive"
+    max_step_rad: Positive = 0.01
+    control_period_s: Positive = 0.01
+    pending_timeout_s: Positive = 10.0
+    after_halt: Literal["resume", "replan"] = "resume"
+    position_tolerance_m: Positive = 0.02
+    orientation_tolerance_rad: Positive = 0.3
+
+    def __post_init__(self) -> None:
+        for name in ("max_step_rad", "control_period_s", "pending_timeout_s"):
+            value = getattr(self, name)
+            if not value > 0:
+                raise ConfigError(f"RunnerConfig.{name} must be a positive number, got {value!r}")
+
+
+class RunnerStatus(NamedTuple):
+    """Where the executor stands: its state and why, the step it is at, and the operator request open."""
+
+    state: State
+    why: str = ""
+    plan_id: str = ""
+    revision: int = 0
+    action_id: str = ""
+    step_id: str = ""
+    operator_request: OperatorRequest | None = None
