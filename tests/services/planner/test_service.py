@@ -28,6 +28,7 @@ from common.messages import (
     Injection,
     InjectionResult,
     MoveObject,
+    ObservedState,
     Plan,
     PlanFailure,
     PlanRequest,
@@ -283,6 +284,8 @@ def coaster_out_of_reach(stack) -> Iterator[None]:
     results: list[InjectionResult] = []
     stack.bus.subscribe(WORLD, worlds.append)
     stack.bus.subscribe(INJECTION_RESULT, results.append)
+    observed: list[ObservedState] = []
+    stack.bus.subscribe(OBSERVED, observed.append)
     wait_for(lambda: worlds, timeout=5)
     home = next(o.pose for o in worlds[-1].objects if o.name == "coaster")
     injections = stack.bus.publisher(INJECTION)
@@ -292,6 +295,8 @@ def coaster_out_of_reach(stack) -> Iterator[None]:
         wait_for(lambda: any(r.request_id == request_id for r in results), timeout=5)
         assert next(r for r in results if r.request_id == request_id).status == "applied"
         wait_for(lambda: abs(_coaster_x(worlds[-1]) - pose.position.x) < 0.01, timeout=5)
+        # the planner plans from the observed poses: wait until they show it there too
+        wait_for(lambda: abs(observed[-1].objects["coaster"].position.x - pose.position.x) < 0.01, timeout=5)
 
     move(FAR, "far")
     yield
