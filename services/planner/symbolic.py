@@ -42,6 +42,7 @@ from services.planner.errors import (
     UnknownObjectError,
     UnknownPredicateError,
 )
+from services.planner.fast_downward import ENGINE_NAME
 from services.planner.reachability import Reach, Reachability, at_home_facts, reachable_facts
 
 __all__ = [
@@ -57,7 +58,7 @@ __all__ = [
 
 DEFAULT_DOMAIN = Path(__file__).parent / "domain" / "manipulation.pddl"
 DEFAULT_OBJECT_TYPES = Path(__file__).parent / "domain" / "objects.toml"
-DEFAULT_PLANNER = "fast-downward"
+DEFAULT_PLANNER = ENGINE_NAME
 ARM_TYPE, ZONE_TYPE = "arm", "zone"
 """Types the planner fills itself: the robot's arms, and the reach table's zones."""
 
@@ -115,6 +116,7 @@ class SymbolicPlanner:
         self.env = Environment()
         self.env.credits_stream = None
         self.env.error_used_name = False  # the twin names objects after their kinds: object plug, type plug
+        self.env.factory.add_engine(ENGINE_NAME, "services.planner.fast_downward", "IsolatedFastDownward")
         self.engine = engine
         self.domain = _read_domain(self.env, Path(domain))
         self.type_table = _read_types(Path(object_types))

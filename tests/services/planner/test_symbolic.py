@@ -8,6 +8,8 @@ preconditions hold when it starts and the goal holds at the end.
 
 from __future__ import annotations
 
+from concurrent.futures import ThreadPoolExecutor
+
 import msgspec
 import pytest
 
@@ -22,6 +24,7 @@ from services.planner.errors import (
     UnknownObjectError,
     UnknownPredicateError,
 )
+from services.planner.fast_downward import ENGINE_NAME
 from services.planner.symbolic import SymbolicPlan, SymbolicPlanner
 from tests.services.planner.conftest import observe
 from tests.services.twin.scripted import grasp
@@ -80,7 +83,7 @@ def test_each_scene_start_gets_its_expected_plan(scene, scene_start, task_planne
     plan = task_planner.plan(*observe(scene_start(scene)), goal)
     assert steps(plan) == expected
     assert_valid(plan)
-    assert plan.engine == "fast-downward"
+    assert plan.engine == ENGINE_NAME
     assert 0 < plan.solve_s < SOLVE_BUDGET_S
     record_property("solve_s", plan.solve_s)
 
@@ -234,3 +237,29 @@ def test_an_unreadable_domain_or_type_table_is_a_domain_error(tmp_path):
     types.write_text('[types]\nbottle = "bottel"\n')
     with pytest.raises(DomainError, match=r"types \['bottel'\] are not declared"):
         SymbolicPlanner(object_types=types)
+
+
+def test_solves_at_the_same_time_in_one_directory_each_get_their_own_plan():
+    """Fast Downward writes its translated task to a file: each solve keeps its own (campaign workers)."""
+
+    def solve(name: str) -> list[set[str]]:
+        planner = SymbolicPlanner()
+        objects = {"right": "arm", "left": "arm", name: "movable", "table": "surface", "coaster": "surface"}
+        facts = [
+            Fact("free", ("right",)),
+            Fact("free", ("left",)),
+            Fact("on", (name, "table")),
+            Fact("reachable", ("right", name)),
+            Fact("reachable", ("right", "coaster")),
+        ]
+        goal = [Fact("on", (name, "coaster"))]
+        return [
+            {v for a in planner.solve(objects, facts, goal).actions for v in a.args.values()}
+            for _ in range(4)
+        ]
+
+    names = [f"bottle{i}" for i in range(3)]
+    with ThreadPoolExecutor(len(names)) as pool:
+        plans = dict(zip(names, pool.map(solve, names), strict=True))
+    for name, named in plans.items():
+        assert all(name in args and not (args & (set(names) - {name})) for args in named), (name, named)
