@@ -1,30 +1,26 @@
 """Loading Reaction Templates: YAML files into checked, compiled RTs, with precise errors.
 
 Every refusal names the file, the line, the field path and what was expected:
-the YAML is composed into nodes (which keep their line), built into plain data,
-validated into :class:`~services.reactivity.template.ReactionTemplate` by
-msgspec, then checked further (condition grammar, monitoring function, its
-state and parameters, ladders). A field path from either step is walked back
-through the nodes to its line. One bad file never hides the others:
+the file is read and validated into
+:class:`~services.reactivity.template.ReactionTemplate` by
+:mod:`common.yamlfile` (the machinery scenario files share), then checked
+further (condition grammar, monitoring function, its state and parameters,
+ladders); a field path from either step is walked back to its line. One bad
+file never hides the others:
 :func:`load_library` returns the good RTs and every error.
 """
 
 from __future__ import annotations
 
-import copy
-import re
-from collections.abc import Iterable, Sequence
+from collections.abc import Iterable
 from pathlib import Path
-from typing import Any, Literal, NamedTuple
-
-import msgspec
-import msgspec.inspect as mi
-import yaml
+from typing import Literal, NamedTuple
 
 from common.messages.reactivity import SEVERITY
+from common.yamlfile import YamlDoc
 from services.reactivity import monitors
 from services.reactivity.conditions import Condition, ConditionError, parse
-from services.reactivity.errors import FieldPath, RtError, RtFileError, show
+from services.reactivity.errors import FieldPath, RtError, RtFileError
 from services.reactivity.monitors import MonitorFunction, StateError
 from services.reactivity.template import ParamSet, ReactionTemplate
 
@@ -34,6 +30,7 @@ BUILTIN_DIR = Path(__file__).resolve().parent / "library"
 """The shipped RTs: in_hand, object_localization, estop, disconnect."""
 
 Path_ = FieldPath
+_WHAT = "an RT file is a mapping with activation, monitoring, reaction"
 Mode = Literal["always", "explicit", "condition"]
 
 
@@ -56,139 +53,14 @@ class Library(NamedTuple):
     errors: list[RtFileError]
 
 
-_SEGMENT = re.compile(r"\.([A-Za-z_][A-Za-z0-9_]*)|\[(\d+)\]|\[(\.\.\.)\]")
-
-
-def _msgspec_path(text: str) -> list[str | int | None]:
-    """``$.a[...].b[0]`` -> ``["a", None, "b", 0]``; None stands for an unnamed dict key."""
-    return [
-        m[1] if m[1] else (int(m[2]) if m[2] else None) for m in _SEGMENT.finditer(text.removeprefix("$"))
-    ]
-
-
-def _get(data: Any, path: Sequence[str | int]) -> Any:
-    for part in path:
-        data = data[part]
-    return data
-
-
-def _name_dict_keys(data: Any, parts: list[str | int | None], message: str) -> Path_:
-    """Replace each unnamed key by the one whose removal changes msgspec's error."""
-    resolved: list[str | int] = []
-    for part in parts:
-        if part is not None:
-            resolved.append(part)
-            continue
-        mapping = _get(data, resolved)
-        for key in mapping:
-            trial = copy.deepcopy(data)
-            del _get(trial, resolved)[key]
-            try:
-                msgspec.convert(trial, ReactionTemplate)
-            except msgspec.ValidationError as err:
-                if str(err) == message:
-                    continue
-            resolved.append(key)
-            break
-        else:
-            break
-    return tuple(resolved)
-
-
-def _validation_error(data: Any, err: msgspec.ValidationError) -> RtError:
-    text = str(err)
-    what, _, where = text.rpartition(" - at `")
-    if not what:
-        return RtError((), text)
-    path = _name_dict_keys(data, _msgspec_path(where.rstrip("`")), text)
-    unknown = re.match(r"Object contains unknown field `(.+)`", what)
-    if unknown:
-        fields = ", ".join(_fields_at(path))
-        return RtError((*path, unknown[1]), f"unknown field; expected one of: {fields}")
-    return RtError(path, what)
-
-
-def _unwrap(info: mi.Type) -> mi.Type:
-    while isinstance(info, mi.Metadata):
-        info = info.type
-    return info
-
-
-def _fields_at(path: Path_) -> list[str]:
-    """Field names of the Struct found at ``path`` of an RT (for "unknown field" errors)."""
-    info: mi.Type | None = mi.type_info(ReactionTemplate)
-    for part in path:
-        info = _unwrap(info)
-        if isinstance(info, mi.StructType):
-            info = next((f.type for f in info.fields if f.encode_name == part), None)
-        elif isinstance(info, mi.DictType):
-            info = info.value_type
-        elif isinstance(info, mi.ListType):
-            info = info.item_type
-        else:
-            return []
-        if info is None:
-            return []
-    info = _unwrap(info)
-    return [f.encode_name for f in info.fields] if isinstance(info, mi.StructType) else []
-
-
-def _line(node: yaml.Node | None, path: Path_) -> int:
-    """The 1-based line of the deepest node along ``path`` (a key's own line for mappings)."""
-    if node is None:
-        return 0
-    line = node.start_mark.line + 1
-    for part in path:
-        child = None
-        if isinstance(node, yaml.MappingNode):
-            for key_node, value_node in node.value:
-                if key_node.value == part:
-                    line, child = key_node.start_mark.line + 1, value_node
-                    break
-        elif isinstance(node, yaml.SequenceNode) and isinstance(part, int) and part < len(node.value):
-            child = node.value[part]
-            line = child.start_mark.line + 1
-        if child is None:
-            break
-        node = child
-    return line
-
-
-def _read(path: Path) -> tuple[Any, yaml.Node | None]:
-    try:
-        text = path.read_text()
-    except OSError as err:
-        raise RtFileError(str(path), 0, "", f"cannot read: {err.strerror}") from None
-    try:
-        loader = yaml.SafeLoader(text)
-        try:
-            node = loader.get_single_node()
-            data = loader.construct_document(node) if node is not None else None
-        finally:
-            loader.dispose()
-    except yaml.MarkedYAMLError as err:
-        mark = err.problem_mark or err.context_mark
-        line = mark.line + 1 if mark else 0
-        raise RtFileError(str(path), line, "", f"not valid YAML: {err.problem or err.context}") from None
-    if not isinstance(data, dict):
-        raise RtFileError(
-            str(path), _line(node, ()), "", "an RT file is a mapping with activation, monitoring, reaction"
-        )
-    return data, node
-
-
 def load_file(path: str | Path) -> Rt:
     """Load and check one RT file; raise :class:`RtFileError` with file, line, field and what was expected."""
-    path = Path(path)
-    data, node = _read(path)
+    doc = YamlDoc(path, what=_WHAT, error=RtFileError)
+    template = doc.convert(ReactionTemplate)
     try:
-        try:
-            template = msgspec.convert(data, ReactionTemplate)
-        except msgspec.ValidationError as err:
-            raise _validation_error(data, err) from None
-        return compile_template(template, path.stem, str(path))
+        return compile_template(template, doc.path.stem, str(doc.path))
     except RtError as err:
-        raise RtFileError(str(path), _line(node, err.path), show(err.path), err.message) from None
+        raise doc.refuse(err) from None
 
 
 def _activation(text: str) -> tuple[Mode, Condition | None]:
