@@ -282,6 +282,8 @@ class Runner:
     # -- the control period -------------------------------------------------------------------------
 
     def _on_observed(self, obs: ObservedState) -> None:
+        if self._observed is not None and obs.header.stamp_ns < self._now:
+            self._new_episode(obs.header.stamp_ns)
         self._now, self._observed = obs.header.stamp_ns, obs
         self._reported.update(f.predicate for f in obs.facts)
         if not self._arms.synced or self._resync:
@@ -291,6 +293,19 @@ class Runner:
         self._check_timeouts()
         self._advance()
         self._out.append(self._expected())
+
+    def _new_episode(self, stamp_ns: int) -> None:
+        """The twin's clock went back: a new episode began (its joints, objects, time). What ran belonged
+        to the old one: its plan is aborted, and the arms are commanded from where they now are."""
+        why = f"the twin's episode restarted (sim time went back to {stamp_ns * 1e-9:.2f} s)"
+        if self._plan is not None and self._ended is None:
+            if self._step is not None:
+                self._step_event("preempted", why)
+                self._monitors("stop", self._step)
+            self._plan_event(self._plan, "aborted", why)
+            self._end("aborted", why)
+        self._next = None
+        self._resync = True
 
     def _resync_arms(self, obs: ObservedState) -> None:
         """Believe the observed joints are commanded (at the start, or the twin held on its own): after
@@ -559,6 +574,11 @@ class Runner:
         )
 
     def _apply(self, update: PlanUpdate) -> None:
+        if self.config.mode != "reactive":
+            raise UpdateRefused(
+                f"in {self.config.mode} mode plans run as they were made: updates answer reactions, "
+                "which only reactive mode takes"
+            )
         running = self._step
         if self._plan is None or self._ended is not None or running is None:
             raise UpdateRefused("no step of a plan is running")

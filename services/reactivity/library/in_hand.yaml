@@ -11,7 +11,9 @@ reaction:
   trigger: [geom.adapt, geom.replan, symb.replan, teleop.error]
 parameters:
   # Pick-and-place tolerates a sloppy grasp; pouring does not, and pouring into
-  # a narrow bottle needs the tightest tolerance of all (paper, III-C).
+  # a narrow bottle needs the tightest tolerance of all (paper, III-C). `args`
+  # match the action's arguments by the domain's parameter names:
+  # pour(?a ?c ?r) pours container c into receptacle r, place(?a ?o ?s) puts o on s.
   default:
     position_m: 0.03
     orientation_rad: 0.35
@@ -20,12 +22,12 @@ parameters:
     pour:
       params: {position_m: 0.012, orientation_rad: 0.15}
       args:
-        - match: {target: narrow_bottle}
+        - match: {r: narrow_bottle}
           params: {position_m: 0.006, orientation_rad: 0.08}
-        - match: {target: big_bowl}
+        - match: {r: big_bowl}
           params: {position_m: 0.02}
     place:
       params: {position_m: 0.025}
       args:
-        - match: {target: coaster}
+        - match: {s: coaster}
           params: {position_m: 0.015}

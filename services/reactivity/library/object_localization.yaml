@@ -17,7 +17,7 @@ parameters:
     pour:
       params: {position_m: 0.015}
       args:
-        - match: {target: narrow_bottle, "?object": narrow_bottle}
+        - match: {r: narrow_bottle, "?object": narrow_bottle}
           params: {position_m: 0.006}
     place:
       args:

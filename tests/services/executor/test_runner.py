@@ -46,6 +46,38 @@ def test_open_loop_and_between_steps_do_not_act_on_reactions(plan_for, make_loop
         assert not loop.of(OperatorRequest)
 
 
+def test_open_loop_and_between_steps_refuse_plan_updates(plan_for, make_loop):
+    for mode in ("open_loop", "between_steps"):
+        plan = plan_for("coaster")
+        loop = make_loop("coaster", mode=mode)
+        loop.start(plan)
+        run_until_started(loop, "a1.carry")
+        loop.send(replanned_carry(plan, loop.observed, f"up-{mode}"))
+        loop.tick()
+        (result,) = loop.of(PlanUpdateResult)
+        assert result.status == "refused" and f"in {mode} mode plans run as they were made" in result.reason
+        assert loop.runner.plan.revision == 0
+
+
+def test_an_episode_restart_aborts_the_plan_and_commands_from_where_the_arms_now_are(plan_for, make_loop):
+    plan = plan_for("coaster")
+    loop = make_loop("coaster", mode="open_loop")
+    loop.start(plan)
+    run_until_started(loop, "a1.carry")
+    loop.sim.reset(seed=0)
+    loop.tick()
+    (aborted,) = [e for e in loop.of(PlanEvent) if e.event == "aborted"]
+    assert "episode restarted" in aborted.reason and loop.runner.status.state == "aborted"
+    segments = loop.of(JointTrajectorySegment)
+    assert segments[-1].start_ns == 0, "a hold from the new episode's start"
+    restart = loop.sim.observe(loop.header())
+    names, positions = restart.joints.names, restart.joints.positions
+    held = dict(
+        zip(segments[-1].trajectory.joint_names, segments[-1].trajectory.points[0].positions, strict=True)
+    )
+    assert all(abs(held[n] - p) < 1e-6 for n, p in zip(names, positions, strict=True) if n in held)
+
+
 def test_a_reaction_about_another_revision_is_ignored(plan_for, make_loop):
     loop = make_loop("coaster", mode="reactive")
     loop.start(plan_for("coaster"))

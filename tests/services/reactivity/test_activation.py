@@ -36,7 +36,7 @@ def test_a_new_action_re_resolves_the_parameters_of_a_running_instance():
     act.update(snapshot(observed(0), expected("pick")))
     held = act.instances[IN_HAND]
     assert held.params.values["position_m"] == 0.03
-    change = act.update(snapshot(observed(MS), expected("pour", {"target": "narrow_bottle"})))
+    change = act.update(snapshot(observed(MS), expected("pour", {"r": "narrow_bottle"})))
     assert change.reparametrised and act.instances[IN_HAND] is held
     assert held.params.values["position_m"] == 0.006
     assert held.params.sources["position_m"] == "actions.pour.args[0]"

@@ -39,11 +39,11 @@ def _triggers(action: str, args: dict[str, str], dx: float) -> bool:
     [
         ("pick", {}, 0.02, False),
         ("pick", {}, 0.035, True),
-        ("pour", {"target": "big_bowl"}, 0.015, False),
+        ("pour", {"r": "big_bowl"}, 0.015, False),
         ("pour", {}, 0.015, True),
-        ("pour", {"target": "big_bowl"}, 0.009, False),
-        ("pour", {"target": "narrow_bottle"}, 0.009, True),
-        ("pour", {"target": "narrow_bottle"}, 0.004, False),
+        ("pour", {"r": "big_bowl"}, 0.009, False),
+        ("pour", {"r": "narrow_bottle"}, 0.009, True),
+        ("pour", {"r": "narrow_bottle"}, 0.004, False),
     ],
 )
 def test_in_hand_triggers_above_the_tolerance_for_the_action_in_effect_and_not_below(action, args, dx, fires):
@@ -52,7 +52,7 @@ def test_in_hand_triggers_above_the_tolerance_for_the_action_in_effect_and_not_b
 
 def test_noise_within_the_debounce_does_not_trigger():
     eng = engine()
-    eng.handle(expected("pour", {"target": "narrow_bottle"}))
+    eng.handle(expected("pour", {"r": "narrow_bottle"}))
     noisy = [observed(i * PERIOD_NS, container_dx=0.02 if i % 4 < 2 else 0.0) for i in range(100)]
     assert requests(run(eng, noisy)) == []
 
@@ -214,7 +214,7 @@ def test_a_new_rt_with_a_learned_failure_monitor_from_a_temporary_directory(tmp_
 
 def test_status_shows_each_instance_its_reading_and_where_its_parameters_came_from():
     eng = engine()
-    eng.handle(expected("pour", {"target": "narrow_bottle"}))
+    eng.handle(expected("pour", {"r": "narrow_bottle"}))
     run(eng, samples(0, 2, container_dx=0.004))
     info = {m.monitor_id: m for m in eng.status().monitors}[IN_HAND]
     assert info.state == "active" and info.function == "pose_deviation"

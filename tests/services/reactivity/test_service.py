@@ -171,7 +171,7 @@ def test_in_hand_is_active_exactly_while_bound_holds(driver):
 def test_in_hand_tolerance_follows_the_action_and_noise_within_the_debounce_does_not_trigger(driver):
     driver.send(expected("pick"))
     assert run_deviating(driver, 0, 20, container_dx=0.02) == []
-    driver.send(expected("pour", {"target": "narrow_bottle"}))
+    driver.send(expected("pour", {"r": "narrow_bottle"}))
     noisy = [observed(t(20 + i), container_dx=0.02 if i % 4 < 2 else 0.0) for i in range(40)]
     assert driver.run(noisy) == []
     (req,) = run_deviating(driver, 60, 10, container_dx=0.009)
