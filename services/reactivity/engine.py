@@ -235,7 +235,7 @@ class Engine:
                     self._header(), "timed_out", policy=ladder[0], monitors=[inst.id], detail=detail
                 )
             )
-            rungs.append(Rung(inst.id, ladder, 0, trigger))
+            rungs.append(Rung(inst.id, ladder, 0, trigger, (inst.step.action_id, inst.step.step_id)))
         return rungs
 
     def _select(self, rungs: list[Rung], out: Out) -> None:

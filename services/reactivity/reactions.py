@@ -105,16 +105,18 @@ class Reactions:
         supersedes: str,
         reason: str,
     ) -> ReactionRequest:
-        """A new request for these rungs, about where the plan stands now; it becomes the pending one."""
+        """A new request for these rungs, about where the plan stands now (or the step a timed-out
+        explicit monitor ran with); it becomes the pending one."""
         self._count += 1
+        action_id, step_id = next((r.step for r in rungs.values() if r.step), (exp.action_id, exp.step_id))
         request = ReactionRequest(
             header=self._header(now_ns),
             request_id=f"rx{self._count}-{now_ns}",
             policy=highest(rungs.values()),
             plan_id=exp.plan_id,
             revision=exp.revision,
-            action_id=exp.action_id,
-            step_id=exp.step_id,
+            action_id=action_id,
+            step_id=step_id,
             triggers=[msgspec.structs.replace(r.trigger, policy=r.policy) for r in rungs.values()],
             attempt=attempt,
             supersedes=supersedes,

@@ -24,13 +24,16 @@ class Rung(NamedTuple):
     """One monitor's place on its ladder: ``ladder[index]`` is the policy it asks for.
 
     ``index == len(ladder)`` is the last resort (``teleop.error``) after the
-    ladder ran out.
+    ladder ran out. ``step`` is ``(action_id, step_id)`` of the step an explicit
+    monitor ran with, when its timeout ladder asks: the request is about that
+    step, wherever the plan is by then.
     """
 
     monitor_id: str
     ladder: tuple[str, ...]
     index: int
     trigger: Trigger
+    step: tuple[str, str] | None = None
 
     @property
     def policy(self) -> str:

@@ -152,6 +152,7 @@ def test_disconnect_stops_with_its_step_and_then_runs_its_timeout_ladder():
     assert [e.kind for e in events(out)] == ["timed_out"]
     (req,) = requests(run(eng, samples(10 * PERIOD_NS, 2)))
     assert req.policy == "symb.replan"
+    assert (req.action_id, req.step_id) == ("p1-a1", "pull"), "about the step it ran with, not the next one"
     assert "disconnect(hand=right)@pull" not in {m.monitor_id for m in eng.status().monitors}
 
 
