@@ -73,6 +73,12 @@ class Limits:
     def uniform(cls, joints: int, velocity: float, acceleration: float) -> Limits:
         return cls((velocity,) * joints, (acceleration,) * joints)
 
+    def slowed(self, factor: float) -> Limits:
+        """Limits timing a path ``1 / factor`` times as long (velocity x factor, acceleration x factor²)."""
+        return Limits(
+            tuple(v * factor for v in self.velocity), tuple(a * factor * factor for a in self.acceleration)
+        )
+
 
 DEFAULT_LIMITS = Limits(velocity=(1.0,) * 7, acceleration=(2.0,) * 4 + (3.0,) * 3)
 """OpenArm arm joints 1-4 and 5-7: moderate, as the wrist servos lag in fast moves (ARCHITECTURE §8); 1 rad/s

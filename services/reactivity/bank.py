@@ -25,7 +25,7 @@ __all__ = ["Bank"]
 
 def _carry(old: np.ndarray, keep: np.ndarray, fill: Any) -> np.ndarray:
     """Row ``i`` of the result is ``old[keep[i]]``, or ``fill`` where ``keep[i]`` is -1 (a new instance)."""
-    out = np.full(len(keep), fill, dtype=old.dtype)
+    out = np.full((len(keep), *old.shape[1:]), fill, dtype=old.dtype)
     known = keep >= 0
     out[known] = old[keep[known]]
     return out
@@ -43,7 +43,7 @@ class Bank:
         self._params: dict[str, np.ndarray] = {}
         self._debounce_ns = np.empty(0)
         self.since_ns = np.empty(0, dtype=np.int64)
-        self.memory = np.empty(0)
+        self.memory = np.empty((0, *np.shape(self.function.memory_start)))
         self.armed = np.empty(0, dtype=bool)
         self.last: Measure | None = None
 

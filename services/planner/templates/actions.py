@@ -94,7 +94,15 @@ def pull(g: Grounding, arm: str, plug: str, socket: str) -> None:
     """Straight back along the hand; the disconnect monitor may end the step once the plug is out."""
     back = g.along_hand(g.site(arm), -g.params.pull.distance_m)
     connected = g.facts & {f for f in g.facts if f.predicate == "connected" and plug in f.args}
-    g.line("pull", arm, [back], monitors=["disconnect"], may_end_early=True, uncertain=connected)
+    g.line(
+        "pull",
+        arm,
+        [back],
+        speed_m_s=g.params.pull.speed_m_s,
+        monitors=["disconnect"],
+        may_end_early=True,
+        uncertain=connected,
+    )
     g.scene.forbid(plug, socket)
 
 

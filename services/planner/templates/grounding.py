@@ -162,18 +162,30 @@ class Grounding:
         except PathInCollisionError:
             return self._move("transit", name, _densified(path), **notes)
 
-    def line(self, name: str, arm: str, goals: Sequence[Pose], *, kind: str = "", **notes) -> Step | None:
-        """A Cartesian motion of ``arm``'s grasp site through ``goals`` in turn, straight between them."""
+    def line(
+        self,
+        name: str,
+        arm: str,
+        goals: Sequence[Pose],
+        *,
+        kind: str = "",
+        speed_m_s: float | None = None,
+        **notes,
+    ) -> Step | None:
+        """A Cartesian motion of ``arm``'s grasp site through ``goals`` in turn, straight between them;
+        no faster than ``speed_m_s`` along the line when given (a pull the hand must feel)."""
         if self._skipped(name):
             return None
         motion, q = self.motions[arm], self.q.copy()
-        waypoints = [motion.arm_q(q)]
+        waypoints, length, at = [motion.arm_q(q)], 0.0, pose_to_arrays(self.site(arm))[0]
         for goal in goals:
             path = motion.line(q, goal)
             waypoints += list(path.waypoints[1:])
             q = motion.full(q, path.goal)
+            length, at = length + float(np.linalg.norm(pose_to_arrays(goal)[0] - at)), pose_to_arrays(goal)[0]
         path = JointPath(arm, motion.joint_names, np.array(waypoints))
-        return self._move(kind or name, name, path, **notes)
+        shortest_s = length / speed_m_s if speed_m_s else 0.0
+        return self._move(kind or name, name, path, shortest_s=shortest_s, **notes)
 
     def gripper(self, name: str, arm: str, opening: float, **notes) -> Step | None:
         """Open or close ``arm``'s gripper, and wait for the fingers to get there."""
@@ -282,8 +294,13 @@ class Grounding:
             )
         raise IkFailedError(f"{motion.arm} arm: no IK for {_where(goal)} from {len(starts)} starts", 0)
 
-    def _move(self, kind: str, name: str, path: JointPath, **notes) -> Step:
+    def _move(self, kind: str, name: str, path: JointPath, *, shortest_s: float = 0.0, **notes) -> Step:
+        """The path timed (taking at least ``shortest_s``), re-checked, and added as a step."""
         trajectory = time_parameterise(path.joint_names, path.waypoints, self.limits)
+        duration_s = trajectory.points[-1].t_ns * 1e-9
+        if duration_s < shortest_s:
+            slowed = self.limits.slowed(duration_s / shortest_s)
+            trajectory = time_parameterise(path.joint_names, path.waypoints, slowed)
         self._recheck(path.arm, trajectory)
         self.q = self.motions[path.arm].full(self.q, trajectory.points[-1].positions)
         return self._add(kind, name, path.arm, trajectory=trajectory, **notes)

@@ -51,6 +51,7 @@ class PourParams(_Strict):
 
 class PullParams(_Strict):
     distance_m: float = 0.10
+    speed_m_s: float = 0.04
 
 
 class HandoverParams(_Strict):

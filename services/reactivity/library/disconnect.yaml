@@ -15,8 +15,10 @@ reaction:
   timeout_s: 8.0
 parameters:
   # The OpenArm's hand lags its command about 2 mm in a free pull, and 3 to 7 mm just before a plug
-  # of 20 to 45 N (the plug scene's range) lets go; it then falls back to the free lag.
+  # of 20 to 45 N (the plug scene's range) lets go; it then falls back to the free lag. The observed
+  # hand position is noisy (1 mm a sample): the lag is smoothed first, so noise makes no peak.
   default:
     min_peak: 0.0028
     drop_fraction: 0.45
+    smooth_s: 0.05
     debounce_s: 0.02

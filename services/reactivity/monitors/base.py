@@ -69,13 +69,13 @@ class MonitorFunction(ABC):
     Subclasses set ``params`` (``debounce_s`` is added for all), check the
     state in :meth:`check_state`, and implement :meth:`prepare`,
     :meth:`measure` and :meth:`context`. ``memory_start`` is each instance's
-    memory when it is (re-)armed.
+    memory when it is (re-)armed: a number, or a tuple for a row of several.
     """
 
     name: ClassVar[str]
     summary: ClassVar[str] = ""
     params: ClassVar[dict[str, Param]] = {}
-    memory_start: ClassVar[float] = 0.0
+    memory_start: ClassVar[float | tuple[float, ...]] = 0.0
 
     @classmethod
     def parameters(cls) -> dict[str, Param]:

@@ -6,7 +6,9 @@ measured end-effector position (along ``x``, ``y`` or ``z``, or in norm), and
 ``tracking_error(arm)``, the joint-space tracking error the twin reports. The
 monitor keeps the peak since it was armed; once the peak has reached
 ``min_peak`` it triggers when the signal is below ``(1 - drop_fraction)``
-times the peak (for ``debounce_s``).
+times the peak (for ``debounce_s``). With ``smooth_s`` the signal is first
+smoothed (exponentially, that time constant in sim time): a peak and a drop of
+sensor noise then do not count as the plug's.
 """
 
 from __future__ import annotations
@@ -51,7 +53,10 @@ class SignalDrop(MonitorFunction):
     params: ClassVar[dict[str, Param]] = {
         "min_peak": Param(None, "the signal must first reach this (units of the signal)", 0),
         "drop_fraction": Param(0.5, "trigger below (1 - drop_fraction) times the peak", 0, 1),
+        "smooth_s": Param(0.0, "time constant (sim s) the signal is smoothed with first; 0 for none", 0, 10),
     }
+    memory_start = (0.0, np.nan, np.nan)
+    """Per instance: the peak of the (smoothed) signal, the smoothed signal, and its sim time (ns)."""
 
     @classmethod
     def check_state(cls, state: Condition) -> None:
@@ -70,10 +75,12 @@ class SignalDrop(MonitorFunction):
         params: dict[str, np.ndarray],
         memory: np.ndarray,
     ) -> Measure:
-        value = np.array([_signal(snap, kind, args) for kind, args in prepared], dtype=float)
-        np.fmax(memory, value, out=memory)
-        armed = memory >= params["min_peak"]
-        threshold = np.where(armed, memory * (1.0 - params["drop_fraction"]), params["min_peak"])
+        raw = np.array([_signal(snap, kind, args) for kind, args in prepared], dtype=float)
+        value = _smoothed(raw, memory, params["smooth_s"], snap.now_ns)
+        peak = memory[:, 0]
+        np.fmax(peak, value, out=peak)
+        armed = peak >= params["min_peak"]
+        threshold = np.where(armed, peak * (1.0 - params["drop_fraction"]), params["min_peak"])
         violated = armed & (value < threshold)  # NaN (no data) compares False
         clear = ~violated & ~np.isnan(value)
         return Measure(value, threshold, violated, clear)
@@ -81,3 +88,15 @@ class SignalDrop(MonitorFunction):
     def context(self, prepared: list[tuple[str, tuple[str, ...]]], snap: Snapshot, row: int) -> Context:
         kind, args = prepared[row]
         return Context(detail=f"{kind}({', '.join(args)}) dropped from its peak")
+
+
+def _smoothed(raw: np.ndarray, memory: np.ndarray, tau_s: np.ndarray, now_ns: int) -> np.ndarray:
+    """``raw`` through a first-order low-pass of time constant ``tau_s``, kept in ``memory[:, 1:]``."""
+    last, stamp = memory[:, 1], memory[:, 2]
+    dt_s = np.where(np.isnan(stamp), 0.0, (now_ns - stamp) * 1e-9)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        keep = np.where(tau_s > 0, np.exp(-dt_s / tau_s), 0.0)
+    value = np.where(np.isnan(last) | np.isnan(raw), raw, keep * last + (1.0 - keep) * raw)
+    memory[:, 1] = np.where(np.isnan(raw), last, value)
+    memory[:, 2] = now_ns
+    return value

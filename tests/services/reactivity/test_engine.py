@@ -124,11 +124,13 @@ def _disconnect_engine():
 
 def test_disconnect_is_started_by_its_step_and_completes_it_on_the_drop():
     eng = _disconnect_engine()
-    lags = [0.001] * 3 + [0.012] * 20 + [0.002] * 5
+    lags = [0.001] * 3 + [0.012] * 20 + [0.002] * 12
     out = run(eng, [_pulling(i * PERIOD_NS, lag) for i, lag in enumerate(lags)])
     (req,) = requests(out)
     assert req.policy == "step.complete" and req.step_id == "pull"
-    assert req.header.stamp_ns == 26 * PERIOD_NS  # the drop at 23, 20 ms debounce, 10 ms window
+    # the drop at 23; the smoothed lag (50 ms) falls below the threshold within a few samples, then
+    # the 20 ms debounce and the 10 ms selection window
+    assert 26 * PERIOD_NS <= req.header.stamp_ns <= 23 * PERIOD_NS + 100 * MS
     out = eng.handle(step_event("pull", "preempted"))
     assert [e.kind for e in events(out)] == ["resolved"]
     assert "disconnect(hand=right)@pull" not in {m.monitor_id for m in eng.status().monitors}

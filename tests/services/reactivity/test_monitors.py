@@ -120,15 +120,43 @@ def test_signal_drop_fires_when_the_lag_falls_from_its_peak():
     exp = expected(commanded_ee={"right": Pose(position=Vec3(0.3, 0.0, 0.1))})
     fn = SignalDrop()
     prepared = fn.prepare([ground(parse("ee_lag(?h, x)").literals, {"h": "right"})])
-    params = {"min_peak": np.array([0.01]), "drop_fraction": np.array([0.5]), "debounce_s": np.array([0.0])}
-    memory = np.zeros(1)
+    params = {
+        "min_peak": np.array([0.01]),
+        "drop_fraction": np.array([0.5]),
+        "debounce_s": np.array([0.0]),
+        "smooth_s": np.array([0.0]),
+    }
+    memory = np.array([SignalDrop.memory_start])
     verdicts = []
     for lag in (0.002, 0.008, 0.015, 0.02, 0.018, 0.012, 0.004):
         verdicts.append(
             bool(fn.measure(prepared, snapshot(_lagging(0, lag), exp), params, memory).violated[0])
         )
     assert verdicts == [False, False, False, False, False, False, True]
-    assert memory[0] == pytest.approx(0.02)
+    assert memory[0, 0] == pytest.approx(0.02)
+
+
+def test_signal_drop_smoothed_ignores_a_noise_spike_and_its_fall_but_not_a_lasting_rise_and_drop():
+    exp = expected(commanded_ee={"right": Pose(position=Vec3(0.3, 0.0, 0.1))})
+    fn = SignalDrop()
+    prepared = fn.prepare([ground(parse("ee_lag(?h, x)").literals, {"h": "right"})])
+    params = {
+        "min_peak": np.array([0.004]),
+        "drop_fraction": np.array([0.5]),
+        "debounce_s": np.array([0.0]),
+        "smooth_s": np.array([0.05]),
+    }
+
+    def fired(lags: list[float]) -> bool:
+        memory = np.array([SignalDrop.memory_start])
+        period = 10_000_000
+        return any(
+            fn.measure(prepared, snapshot(_lagging(k * period, lag), exp), params, memory).violated[0]
+            for k, lag in enumerate(lags)
+        )
+
+    assert not fired([0.002] * 5 + [0.006] + [0.001] * 20), "one noisy sample is no peak"
+    assert fired([0.002] * 5 + [0.008] * 30 + [0.001] * 20), "a lag that built up and fell is"
 
 
 def test_signal_drop_axis_is_checked_at_load():

@@ -221,11 +221,11 @@ def test_disconnect_completes_its_step_on_the_drop_and_stops_with_it(driver):
     driver.send(monitor_command("start", "disconnect", "pull", {"hand": "right"}))
     assert driver.run([_pull(i, 0.012) for i in range(10)]) == []
     assert "disconnect(hand=right)@pull" in {m.monitor_id for m in driver.status_at(t(9)).monitors}
-    (req,) = driver.run([_pull(i, 0.001) for i in range(10, 15)])
+    (req,) = driver.run([_pull(i, 0.001) for i in range(10, 22)])
     assert req.policy == "step.complete" and req.step_id == "pull"
     driver.send(step_event("pull", "preempted"))
-    driver.run([_pull(15, 0.001)])
-    assert "disconnect(hand=right)@pull" not in {m.monitor_id for m in driver.status_at(t(15)).monitors}
+    driver.run([_pull(22, 0.001)])
+    assert "disconnect(hand=right)@pull" not in {m.monitor_id for m in driver.status_at(t(22)).monitors}
     assert driver.events[-1].kind == "resolved"
 
 
