@@ -180,6 +180,7 @@ class _Walk:
             except GeometryError as error:
                 raise NotApplicableError(f"geom.adapt: step {step.id} corrected: {error}") from None
             released |= self.dev.held in step.releases
+        self.g.finish(action.effects)
         return out
 
     def _step(self, step: Step, target: Correction) -> Step:
@@ -201,7 +202,7 @@ class _Walk:
             for name, pose in step.expected_in_hand.items()
         }
         for name, arm in step.binds.items():
-            self.g.hold(name, arm)
+            self.g.take_up(name, arm)
         for name in step.releases:
             self.g.let_go(name, self.g.pose_of(name))
             self.placed[name] = self.now.left

@@ -27,7 +27,7 @@ from common.robot import Kinematics, load_robot
 from services.planner.scene_model import SceneModel
 from services.planner.symbolic import SymbolicPlan, TaskPlanner
 from services.planner.templates import Grounding, TemplateParams, load_template_params
-from services.planner.templates.actions import ground
+from services.planner.templates.actions import ground, objects_of
 
 __all__ = ["HybridPlanner"]
 
@@ -74,7 +74,10 @@ class HybridPlanner:
         symbolic = self.task.plan(observed, world, goal)
         self.last_symbolic = symbolic
         grounding = self.grounding(observed, world, symbolic.facts)
-        actions = [ground(grounding, a.to_action(f"a{i}")) for i, a in enumerate(symbolic.actions)]
+        actions = [
+            ground(grounding, a.to_action(f"a{i}"), later=objects_of(symbolic.actions[i + 1 :]))
+            for i, a in enumerate(symbolic.actions)
+        ]
         return Plan(header, plan_id, 0, list(goal), actions, request_id)
 
     def grounding(self, observed: ObservedState, world: WorldDescription, facts: list[Fact]) -> Grounding:
@@ -98,7 +101,7 @@ class HybridPlanner:
         grounding.q = scene.q_full(_arm_joints(observed, self.kinematics))
         for fact in observed.facts:
             if fact.predicate == "bound" and fact.value and fact.args[0] in objects:
-                grounding.held_at_start(*fact.args)
+                grounding.take_up(*fact.args)
         return grounding
 
 

@@ -49,7 +49,7 @@ from services.planner.errors import (
 from services.planner.hybrid import HybridPlanner
 from services.planner.reachability import at_home_facts
 from services.planner.symbolic import free_facts
-from services.planner.templates.actions import ground
+from services.planner.templates.actions import ground, objects_of
 
 __all__ = ["POLICY_NAMES", "NotApplicableError", "Policies"]
 
@@ -109,8 +109,9 @@ class Policies:
         ]
         grounding = self.planner.grounding(observed, world, facts)
         try:
-            actions = [ground(grounding, current, resume_at=current.steps[first].id)]
-            actions += [ground(grounding, a) for a in plan.actions[index + 1 :]]
+            rest = plan.actions[index + 1 :]
+            actions = [ground(grounding, current, resume_at=current.steps[first].id, later=objects_of(rest))]
+            actions += [ground(grounding, a, later=objects_of(rest[k + 1 :])) for k, a in enumerate(rest)]
         except GroundingError as error:
             raise NotApplicableError(f"geom.replan from the observed state: {error}") from None
         return _update(request, plan, actions)
@@ -126,7 +127,10 @@ class Policies:
             symbolic = self.planner.task.plan(observed, world, plan.goal)
             grounding = self.planner.grounding(observed, world, symbolic.facts)
             prefix = f"r{plan.revision + 1}.a"
-            actions = [ground(grounding, a.to_action(f"{prefix}{i}")) for i, a in enumerate(symbolic.actions)]
+            actions = [
+                ground(grounding, a.to_action(f"{prefix}{i}"), later=objects_of(symbolic.actions[i + 1 :]))
+                for i, a in enumerate(symbolic.actions)
+            ]
         except PlannerError as error:
             raise NotApplicableError(f"symb.replan from the observed state: {error}") from None
         if not actions:

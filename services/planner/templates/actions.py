@@ -13,7 +13,7 @@ support, a released object stays between the jaws until the hand backs off.
 
 from __future__ import annotations
 
-from collections.abc import Callable
+from collections.abc import Callable, Iterable
 
 import msgspec
 import numpy as np
@@ -29,6 +29,7 @@ from common.robot.transforms import (
 )
 from services.planner.errors import DomainError, GeometryError, GroundingError
 from services.planner.reachability import half_height
+from services.planner.symbolic import GroundAction
 from services.planner.templates.grounding import Grounding
 
 __all__ = ["TEMPLATES", "Template", "ground", "template_for"]
@@ -154,19 +155,29 @@ def template_for(action: str) -> Template:
         ) from None
 
 
-def ground(g: Grounding, action: Action, *, resume_at: str = "") -> Action:
+def ground(g: Grounding, action: Action, *, resume_at: str = "", later: Iterable[str] = ()) -> Action:
     """``action`` with the steps its template builds on ``g`` from its present state, numbered under
     its id (only those from step ``resume_at`` on, when given: see :meth:`Grounding.begin`); its
-    effects then hold. A step that cannot be built is a :class:`GroundingError` naming it."""
+    effects then hold. A step that cannot be built is a :class:`GroundingError` naming it.
+
+    The steps state the poses of the action's objects and of the ``later`` ones (those the rest of
+    the plan works with): the plan assumes now where the coaster is that it will put the bottle on,
+    so a coaster moved during the pick is seen then, not when the place begins."""
     args = list(action.args.values())
     template = template_for(action.name)
-    g.begin(action.id, args, resume_at=resume_at)
+    g.begin(action.id, [*args, *later], resume_at=resume_at)
     try:
         template(g, *args)
         steps = g.finish(action.effects)
     except GeometryError as error:
         raise GroundingError(f"{action.name}({', '.join(args)})", g.step_id, error) from error
     return msgspec.structs.replace(action, steps=steps)
+
+
+def objects_of(actions: Iterable[Action | GroundAction]) -> list[str]:
+    """The objects (and arms) ``actions`` take as arguments, each once, in order: a ``later`` for
+    :func:`ground`."""
+    return list(dict.fromkeys(v for a in actions for v in a.args.values()))
 
 
 # -- helpers --------------------------------------------------------------------------------------

@@ -228,9 +228,10 @@ class Grounding:
         self.facts -= {Fact("free", (arm,))}
         self.facts.add(Fact("bound", (name, arm)))
 
-    def held_at_start(self, name: str, arm: str) -> None:
-        """``arm`` holds ``name`` when planning starts: whatever the object touches then (the table it
-        was picked from) it may go on touching until the end of the first action, which takes it away."""
+    def take_up(self, name: str, arm: str) -> None:
+        """``arm`` holds ``name`` where it is (it held it when planning started, or a policy replays
+        a grasp): whatever the object touches now (the table it was picked from) it may go on
+        touching until the end of the action, which takes it away (:meth:`finish`)."""
         self.hold(name, arm)
         if not self.scene.in_collision(self.q):
             return

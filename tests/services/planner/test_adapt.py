@@ -10,12 +10,22 @@ import msgspec
 import numpy as np
 import pytest
 
-from common.messages import Fact, MoveObject, ObjectInHandOffset, Plan, Pose, Quat, Trigger, Vec3
+from common.messages import (
+    Fact,
+    MoveObject,
+    ObjectInHandOffset,
+    Plan,
+    Pose,
+    Quat,
+    ReactionRequest,
+    Trigger,
+    Vec3,
+)
 from common.robot.transforms import compose, inverse, pose_to_arrays, quat_angle
 from services.planner.errors import NotApplicableError
 from services.planner.policies import Policies
 from tests.services.planner.conftest import GOALS, H, observe
-from tests.services.planner.test_policies import Situation, replay, request, run_first_action
+from tests.services.planner.test_policies import Situation, replay, request, run_first_action, run_through
 
 TILT = Quat(0.9962, 0.0, 0.0872, 0.0)
 """About 10 degrees about the hand's y."""
@@ -133,6 +143,38 @@ def test_a_moved_coaster_is_followed_by_the_hand_that_places_the_bottle_on_it(
     np.testing.assert_allclose(bottle - planned, delta, atol=2e-3)
     assert_same_pose(after.expected_objects["coaster"], observed.objects["coaster"], 1e-9, 1e-9, "coaster")
     replay(hybrid, situation, update, world)
+
+
+def test_a_coaster_moved_while_the_gripper_closes_is_followed_from_the_grasp_on(
+    hybrid, policies, scene_start, planned
+):
+    plan = planned("coaster").plan
+    sim = scene_start("coaster")
+    run_through(sim, plan, "a0.reach")
+    before = sim.observe(H).objects["coaster"]
+    sim.inject(MoveObject("coaster", delta=Vec3(0.04, 0.03, 0.0)))
+    sim.step(50)
+    observed, world = observe(sim)
+    trigger = Trigger(
+        "object_localization",
+        "m-coaster",
+        {"object": "coaster"},
+        observed={"coaster": observed.objects["coaster"]},
+        expected={"coaster": before},
+    )
+    close = ReactionRequest(H, "r-close", "geom.adapt", plan.plan_id, 0, "a0", "a0.close", [trigger])
+    update = policies.answer(close, plan, observed, world)
+    assert [[s.id for s in a.steps] for a in update.actions] == [
+        ["a0.close", "a0.lift"],
+        ["a1.carry", "a1.lower", "a1.open", "a1.retreat"],
+    ]
+    lower = update.actions[1].steps[1]
+    moved = (
+        pose_to_arrays(lower.commanded_ee["right"])[0]
+        - pose_to_arrays(plan.actions[1].steps[1].commanded_ee["right"])[0]
+    )
+    np.testing.assert_allclose(moved, [0.04, 0.03, 0.0], atol=2e-3)
+    replay(hybrid, Situation(plan, observed, world, close), update, world)
 
 
 def test_the_transit_home_blends_back_onto_the_planned_joints(policies, coaster_moved):

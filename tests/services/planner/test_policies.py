@@ -153,20 +153,23 @@ def offset_of(situation: Situation) -> np.ndarray:
 
 def replay(hybrid: HybridPlanner, situation: Situation, update: PlanUpdate, world: WorldDescription) -> None:
     """Every trajectory of ``update`` joins the one before (per arm), is within limits and collision-free
-    in the scene as the observed state has it, with what each hand then holds."""
+    in the scene as the observed state has it, with what each hand then holds (an object taken up may
+    touch what it rested on until its action ends, as in the plan)."""
     grounding = hybrid.grounding(situation.observed, world, situation.observed.facts)
-    for step in (s for a in update.actions for s in a.steps):
-        if step.trajectory is not None:
-            motion = grounding.motions[step.arm]
-            start = np.array(step.trajectory.points[0].positions)
-            np.testing.assert_allclose(start, motion.arm_q(grounding.q), atol=1e-6, err_msg=step.id)
-            check = check_trajectory(step.trajectory, grounding.limits, grounding.scene, grounding.q)
-            assert check.ok, (step.id, check)
-            grounding.q = motion.full(grounding.q, step.trajectory.points[-1].positions)
-        for name, arm in step.binds.items():
-            grounding.hold(name, arm)
-        for name in step.releases:
-            grounding.let_go(name, grounding.pose_of(name))
+    for action in update.actions:
+        for step in action.steps:
+            if step.trajectory is not None:
+                motion = grounding.motions[step.arm]
+                start = np.array(step.trajectory.points[0].positions)
+                np.testing.assert_allclose(start, motion.arm_q(grounding.q), atol=1e-6, err_msg=step.id)
+                check = check_trajectory(step.trajectory, grounding.limits, grounding.scene, grounding.q)
+                assert check.ok, (step.id, check)
+                grounding.q = motion.full(grounding.q, step.trajectory.points[-1].positions)
+            for name, arm in step.binds.items():
+                grounding.take_up(name, arm)
+            for name in step.releases:
+                grounding.let_go(name, grounding.pose_of(name))
+        grounding.finish(action.effects)
 
 
 def end_of(hybrid: HybridPlanner, step: Step) -> np.ndarray:
