@@ -13,7 +13,7 @@ $(STAMP): pyproject.toml
 	touch $(STAMP)
 
 demo: $(STAMP)
-	$(VENV)/bin/rtamp demo
+	$(VENV)/bin/rtamp run pour
 
 test: $(STAMP)
 	$(VENV)/bin/ruff check .
