@@ -192,7 +192,7 @@ class _Walk:
                 path, self.rejoined = self._rejoined(step.trajectory), True
             else:
                 path = self._solved(step.trajectory, target)
-            trajectory = self._retimed(path)
+            trajectory = self._retimed(path, step.trajectory.points[-1].t_ns)
             notes |= {"trajectory": trajectory, "duration_ns": trajectory.points[-1].t_ns}
             self.now, self.started = target, True
         end = self.now if not self.rejoined else Correction()
@@ -265,9 +265,13 @@ class _Walk:
         fade = 1.0 - lengths / lengths[-1] if lengths[-1] > 0 else np.zeros(len(planned))
         return planned + fade[:, None] * offset
 
-    def _retimed(self, path: np.ndarray) -> JointTrajectory:
-        """The path timed and checked densely along the curve the twin follows; the arm ends there."""
+    def _retimed(self, path: np.ndarray, planned_ns: int) -> JointTrajectory:
+        """The path timed, no faster than the planned step (a pull or a lower keeps its speed cap),
+        and checked densely along the curve the twin follows; the arm ends there."""
         trajectory = time_parameterise(self.motion.joint_names, path, self.g.limits)
+        if trajectory.points[-1].t_ns < planned_ns:
+            slowed = self.g.limits.slowed(trajectory.points[-1].t_ns / planned_ns)
+            trajectory = time_parameterise(self.motion.joint_names, path, slowed)
         check = check_trajectory(trajectory, self.g.limits, self.g.scene, self.g.q, step_rad=CHECK_STEP_RAD)
         if check.collision is not None:
             raise PathInCollisionError(

@@ -53,7 +53,7 @@ def test_list_shows_each_rt_with_its_function_and_ladders(tmp_path):
 
 
 def test_explain_gives_the_parameter_set_in_effect_and_its_level():
-    done = rtamp("explain", "in_hand", "--action", "pour", "--arg", "target=narrow_bottle", "--json")
+    done = rtamp("explain", "in_hand", "--action", "pour", "--arg", "r=narrow_bottle", "--json")
     assert done.exit_code == 0, done.output
     out = json.loads(done.output)
     assert out["parameters"]["position_m"] == 0.006

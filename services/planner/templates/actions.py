@@ -73,7 +73,7 @@ def place(g: Grounding, arm: str, obj: str, surface: str) -> None:
     held = g.in_hand_pose(obj, arm)
     site = _site_putting(g, held, _standing_on(g, obj, surface) + params.clearance_m * UP)
     g.transit("carry", arm, _shifted(site, params.above_m * UP))
-    g.line("lower", arm, [site])
+    g.line("lower", arm, [site], speed_m_s=params.lower_speed_m_s)
     rest = compose(site, held)
     g.let_go(obj, _shifted(rest, -params.clearance_m * UP))
     g.gripper("open", arm, g.params.gripper.open, releases=[obj], settling=[obj])
@@ -109,7 +109,9 @@ def pull(g: Grounding, arm: str, plug: str, socket: str) -> None:
 
 def handover(g: Grounding, giver: str, taker: str, obj: str, zone: str) -> None:
     """The giver brings the object to the zone, the taker grasps it above the giver's hand, the giver
-    lets go and backs off. Each hand is yawed away from the other arm, so the forearms do not meet."""
+    lets go and backs off. Each hand is yawed away from the other arm, so the forearms do not meet and
+    the hand axes meet wide apart: the giver's loaded wrist leans the object towards where its hand
+    points, and the taker's jaws square a lean across their hand axis as they close, not one along it."""
     params = g.params.handover
     held = g.in_hand_pose(obj, giver)
     centre = np.asarray(g.zone(zone)) + np.asarray(params.object_at)

@@ -39,6 +39,7 @@ class PickParams(_Strict):
 class PlaceParams(_Strict):
     above_m: float = 0.08
     clearance_m: float = 0.02
+    lower_speed_m_s: float = 0.05
     retreat_m: float = 0.10
 
 
@@ -57,8 +58,8 @@ class PullParams(_Strict):
 class HandoverParams(_Strict):
     object_at: Vec = (0.0, 0.0, -0.04)
     take_below_top_m: float = 0.015
-    give_yaw_deg: float = 30.0
-    take_yaw_deg: float = 0.0
+    give_yaw_deg: float = 60.0
+    take_yaw_deg: float = 15.0
     standoff_m: float = 0.10
     retreat_m: float = 0.10
 

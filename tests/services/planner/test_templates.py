@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 
 from common.messages import Action, Plan, Pose
-from common.robot.transforms import pose_to_arrays, quat_angle
+from common.robot.transforms import pose_to_arrays, quat_angle, quat_rotate
 from services.planner.errors import DomainError, GroundingError
 from services.planner.scene_model import SceneModel
 from services.planner.templates import TEMPLATES, load_template_params, template_for
@@ -32,6 +32,8 @@ SUPPORTS = {"on", "connected"}
 """Predicates that say an object touches another at the start of an action."""
 PLUG_DEPTH_M = 0.005
 """The plug is grasped this much deeper than its centre (tests/services/twin/test_tasks.py)."""
+HANDOVER_AXES_APART_DEG = 60.0
+"""The least angle between the giver's and the taker's hand axes as the taker grasps."""
 
 
 def position(pose: Pose) -> np.ndarray:
@@ -142,6 +144,25 @@ def test_the_bottle_is_let_go_just_above_the_coaster_and_expected_standing_on_it
     assert hand[2] - standing > 0.01, "released above the coaster, not pressed into it"
     assert np.linalg.norm(in_hand) < 0.1
     assert opening.releases == ["bottle"] and opening.gripper.opening == 1.0
+
+
+def test_the_hands_meet_at_the_handover_with_their_axes_wide_apart(planned):
+    """The giver's loaded wrist sags and leans the bottle towards where its hand points; closing, the
+    taker's jaws square a lean across their hand axis but not one along it, which the taker's own sag
+    adds to once it holds the bottle. Axes at least 60° apart leave at most half of the lean."""
+    _, _, plan = planned("coaster_handover")
+    handover = next(a for a in plan.actions if a.name == "handover")
+    giver, taker = handover.args["from"], handover.args["to"]
+    bring = next(s for s in handover.steps if s.id.endswith(".bring"))
+    close = next(s for s in handover.steps if s.binds)
+    approach = load_template_params().approach_axis
+    axes = [
+        quat_rotate(pose_to_arrays(step.commanded_ee[arm])[1], approach)
+        for step, arm in ((bring, giver), (close, taker))
+    ]
+    assert all(abs(axis[2]) < 0.02 for axis in axes), "both hands level (side grasps)"
+    apart = np.degrees(np.arccos(np.clip(np.dot(*axes), -1.0, 1.0)))
+    assert apart >= HANDOVER_AXES_APART_DEG, apart
 
 
 def test_the_pour_rolls_the_cup_over_beside_and_above_the_opening(planned):
