@@ -147,10 +147,6 @@ def starts_at_the_observed_joints(step: Step, observed: ObservedState) -> np.nda
     return start
 
 
-def offset_of(situation: Situation) -> np.ndarray:
-    return pose_to_arrays(situation.request.triggers[0].offsets["container"])[0]
-
-
 def replay(hybrid: HybridPlanner, situation: Situation, update: PlanUpdate, world: WorldDescription) -> None:
     """Every trajectory of ``update`` joins the one before (per arm), is within limits and collision-free
     in the scene as the observed state has it, with what each hand then holds (an object taken up may
