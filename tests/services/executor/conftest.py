@@ -8,9 +8,7 @@ from collections.abc import Callable
 import pytest
 
 from common.messages import Plan, SetNoise, SetReleaseForce
-from common.robot import Kinematics, load_robot
 from services.executor.runner import Runner, RunnerConfig
-from services.planner.hybrid import HybridPlanner
 from services.reactivity.engine import Engine, EngineConfig
 from services.reactivity.library import BUILTIN_DIR, Library, load_library
 from services.twin.sim import Sim
@@ -18,16 +16,6 @@ from tests.services.executor.loop import Loop
 from tests.services.planner.conftest import GOALS, H
 
 SCENES = list(GOALS)
-
-
-@pytest.fixture(scope="session")
-def kinematics() -> Kinematics:
-    return Kinematics(load_robot("openarm"))
-
-
-@pytest.fixture(scope="session")
-def hybrid() -> HybridPlanner:
-    return HybridPlanner()
 
 
 @pytest.fixture(scope="session")

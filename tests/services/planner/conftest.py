@@ -1,5 +1,5 @@
-"""Fixtures for the planner's tests: the robot's kinematics, the task layer, noise-free scene starts,
-the hybrid planner and its plan for each scene's start."""
+"""Fixtures for the planner's tests: the task layer, noise-free scene starts, and the hybrid planner's
+plan for each scene's start (the kinematics and the hybrid planner are shared: tests/services/conftest.py)."""
 
 from __future__ import annotations
 
@@ -9,8 +9,6 @@ from typing import NamedTuple
 import pytest
 
 from common.messages import Fact, Header, ObservedState, Plan, SetNoise, WorldDescription
-from common.robot import Kinematics, load_robot
-from services.planner.hybrid import HybridPlanner
 from services.planner.symbolic import SymbolicPlanner, TaskPlanner
 from services.twin.scenes import SCENES, scene_goal
 from services.twin.sim import Sim
@@ -31,12 +29,6 @@ class Planned(NamedTuple):
 def observe(sim: Sim) -> tuple[ObservedState, WorldDescription]:
     """What the planner gets from the twin now: the observed state and the world description."""
     return sim.observe(H), sim.world(H)
-
-
-@pytest.fixture(scope="session")
-def kinematics() -> Kinematics:
-    """The shared Pinocchio kinematics of the OpenArm (building it loads meshes: once per session)."""
-    return Kinematics(load_robot("openarm"))
 
 
 @pytest.fixture(scope="session")
@@ -69,12 +61,6 @@ def scene_start(_planner_sims) -> Callable[[str], Sim]:
         return sim
 
     return start
-
-
-@pytest.fixture(scope="session")
-def hybrid() -> HybridPlanner:
-    """The hybrid planner (its own kinematics and domain), seed 1."""
-    return HybridPlanner()
 
 
 @pytest.fixture(scope="session")

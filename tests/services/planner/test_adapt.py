@@ -97,6 +97,17 @@ def test_the_container_follows_its_planned_path_although_it_slipped_and_tilted_i
     replay(hybrid, slid_and_tilted, update, world)
 
 
+def coaster_trigger(observed, before: Pose) -> Trigger:
+    """What the object_localization monitor states: the coaster seen away from where the plan has it."""
+    return Trigger(
+        "object_localization",
+        "m-coaster",
+        {"object": "coaster"},
+        observed={"coaster": observed.objects["coaster"]},
+        expected={"coaster": before},
+    )
+
+
 @pytest.fixture
 def coaster_moved(hybrid, scene_start) -> tuple[Situation, np.ndarray]:
     """The coaster scene planned to put the bottle on the coaster and the arm home; after the pick the
@@ -112,13 +123,7 @@ def coaster_moved(hybrid, scene_start) -> tuple[Situation, np.ndarray]:
     sim.inject(MoveObject("coaster", delta=Vec3(*delta)))
     sim.step(100)
     observed, world = observe(sim)
-    trigger = Trigger(
-        "object_localization",
-        "m-coaster",
-        {"object": "coaster"},
-        observed={"coaster": observed.objects["coaster"]},
-        expected={"coaster": before},
-    )
+    trigger = coaster_trigger(observed, before)
     return Situation(plan, observed, world, request("geom.adapt", plan, [trigger])), delta
 
 
@@ -155,13 +160,7 @@ def test_a_coaster_moved_while_the_gripper_closes_is_followed_from_the_grasp_on(
     sim.inject(MoveObject("coaster", delta=Vec3(0.04, 0.03, 0.0)))
     sim.step(50)
     observed, world = observe(sim)
-    trigger = Trigger(
-        "object_localization",
-        "m-coaster",
-        {"object": "coaster"},
-        observed={"coaster": observed.objects["coaster"]},
-        expected={"coaster": before},
-    )
+    trigger = coaster_trigger(observed, before)
     close = ReactionRequest(H, "r-close", "geom.adapt", plan.plan_id, 0, "a0", "a0.close", [trigger])
     update = policies.answer(close, plan, observed, world)
     assert [[s.id for s in a.steps] for a in update.actions] == [
