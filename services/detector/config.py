@@ -1,0 +1,191 @@
+"""What a model is (architecture) and how it is trained, as strict Structs that go into checkpoints.
+
+The architecture Structs (:class:`ActionModelConfig`, :class:`DetectModelConfig`)
+are tagged, so a checkpoint says which model it holds and loading can name the
+field that differs. Their defaults are the seed's layer sizes (second seed,
+supplementary section 2). The training Structs hold counts only; the two
+:data:`PRESETS` pick them: ``quick`` fits a 2-core CPU in minutes, ``paper``
+restores the seed's counts.
+"""
+
+from __future__ import annotations
+
+from typing import Annotated
+
+import msgspec
+
+from services.detector.errors import DetectorError
+
+__all__ = [
+    "DETECT_LABELS",
+    "PRESETS",
+    "ActionModelConfig",
+    "DetectModelConfig",
+    "FineTuneConfig",
+    "ModelConfig",
+    "Preset",
+    "ReptileConfig",
+    "SupervisedConfig",
+    "preset",
+]
+
+Positive = Annotated[int, msgspec.Meta(ge=1)]
+Rate = Annotated[float, msgspec.Meta(ge=0.0, lt=1.0)]
+LearningRate = Annotated[float, msgspec.Meta(gt=0.0)]
+
+DETECT_LABELS = ("failure", "success")
+"""The Detect Model's two logits: index 1 is "this window ends the action as it should"."""
+
+
+class ActionModelConfig(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_fields=True, tag="action"):
+    """The Action Model: bidirectional stacked LSTM, two FC blocks with batch norm and ReLU, dropout, linear.
+
+    ``window`` is the length in samples of the windows it takes (the seed's 200 at
+    100 Hz); it reads every ``downsample``-th sample of them, which is how the
+    quick preset cuts the LSTM's cost without changing what the service feeds it.
+    ``lstm_layers``: the seed says "stacked" without a count; 2 is the smallest stack.
+    """
+
+    n_features: Positive
+    n_labels: Annotated[int, msgspec.Meta(ge=2)]
+    window: Positive = 200
+    downsample: Positive = 1
+    hidden: Positive = 128
+    lstm_layers: Positive = 2
+    fc: tuple[Positive, Positive] = (128, 64)
+    dropout: Rate = 0.5
+
+    @property
+    def steps(self) -> int:
+        """Samples of a window the model reads after downsampling."""
+        return -(-self.window // self.downsample)
+
+
+class DetectModelConfig(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_fields=True, tag="detect"):
+    """The Detect Model: input projection, positional encoding, Transformer encoder, mean pooling, linear.
+
+    The seed gives key/query/value size 64, hidden size 64, 8 heads, dropout 0.5;
+    we read "key/query/value 64" as the model width (``d_model``, split over the
+    heads) and "hidden size 64" as the feed-forward width. It gives no layer
+    count: 2 layers is our choice.
+    """
+
+    n_features: Positive
+    n_labels: Annotated[int, msgspec.Meta(ge=2)] = 2
+    window: Positive = 200
+    downsample: Positive = 1
+    d_model: Positive = 64
+    heads: Positive = 8
+    feedforward: Positive = 64
+    layers: Positive = 2
+    dropout: Rate = 0.5
+
+    def __post_init__(self) -> None:
+        if self.d_model % self.heads:
+            raise DetectorError(
+                f"DetectModelConfig: d_model {self.d_model} is not a multiple of heads {self.heads}"
+            )
+
+    @property
+    def steps(self) -> int:
+        """Samples of a window the model reads after downsampling."""
+        return -(-self.window // self.downsample)
+
+
+ModelConfig = ActionModelConfig | DetectModelConfig
+
+
+class SupervisedConfig(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_fields=True):
+    """Plain supervised training (the Action Model; a Detect Model trained from scratch).
+
+    Batches are drawn at random each step (no epochs), so a resumed run needs
+    only the step, the weights, the optimizer and the random states.
+    """
+
+    steps: Positive = 300
+    batch_size: Annotated[int, msgspec.Meta(ge=2)] = 32
+    lr: LearningRate = 3e-4
+    seed: int = 0
+    save_every: Positive = 50
+    threads: Positive = 1
+
+
+class ReptileConfig(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_fields=True):
+    """Reptile pre-training of the Detect Model (Nichol et al. 2018).
+
+    Each iteration samples a binary task, takes ``inner_steps`` Adam steps of
+    ``inner_lr`` on it (batches of ``shots`` windows per class), then moves the
+    weights a fraction eps of the way to where the inner loop ended; eps falls
+    linearly from ``outer_step`` to ``outer_step_final`` over the iterations, as
+    in Nichol et al. (the seed gives the meta learning rate, 1e-3, not a schedule).
+    """
+
+    iterations: Positive = 1500
+    inner_steps: Positive = 2
+    inner_lr: LearningRate = 1e-2
+    shots: Positive = 8
+    outer_step: Annotated[float, msgspec.Meta(gt=0.0, le=1.0)] = 0.5
+    outer_step_final: Annotated[float, msgspec.Meta(ge=0.0, le=1.0)] = 0.0
+    seed: int = 0
+    save_every: Positive = 250
+    threads: Positive = 1
+
+
+class FineTuneConfig(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_fields=True):
+    """Fine-tuning a pre-trained Detect Model to one action: the seed's 10 gradient steps.
+
+    It uses the inner loop's optimizer and rate, which is what Reptile's weights
+    were meta-trained to adapt from. ``batch_size`` 0 means every window each step.
+    """
+
+    steps: Positive = 10
+    lr: LearningRate = 1e-2
+    batch_size: Annotated[int, msgspec.Meta(ge=0)] = 0
+    seed: int = 0
+    threads: Positive = 1
+
+
+class Preset(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_fields=True):
+    """Everything a training run counts: model downsampling, the dataset's window stride, the loops.
+
+    ``window_stride`` is how far apart (in samples) the data collection cuts its
+    sliding windows; the seed gives none, so ``paper`` uses 10 (0.1 s at 100 Hz).
+    """
+
+    name: str
+    downsample: Positive
+    window_stride: Positive
+    action: SupervisedConfig
+    reptile: ReptileConfig
+    fine_tune: FineTuneConfig
+
+
+PRESETS: dict[str, Preset] = {
+    "quick": Preset(
+        name="quick",
+        downsample=4,
+        window_stride=25,
+        action=SupervisedConfig(),
+        reptile=ReptileConfig(),
+        fine_tune=FineTuneConfig(),
+    ),
+    "paper": Preset(
+        name="paper",
+        downsample=1,
+        window_stride=10,
+        action=SupervisedConfig(steps=20_000, batch_size=256, lr=3e-4, save_every=500),
+        reptile=ReptileConfig(
+            iterations=50_000, inner_steps=2, inner_lr=1e-2, shots=16, outer_step=1e-3, save_every=1000
+        ),
+        fine_tune=FineTuneConfig(steps=10, lr=1e-2),
+    ),
+}
+
+
+def preset(name: str) -> Preset:
+    """The preset called ``name``; an unknown name is an error listing the valid ones."""
+    try:
+        return PRESETS[name]
+    except KeyError:
+        valid = ", ".join(sorted(PRESETS))
+        raise DetectorError(f"unknown training preset {name!r}; valid: {valid}") from None
