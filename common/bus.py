@@ -36,6 +36,18 @@ _LOG_EVERY = 1000
 M = TypeVar("M", bound=msgspec.Struct)
 
 
+def _in_wire_order(on_sample: Callable[[zenoh.Sample], None]) -> zenoh.handlers.Callback:
+    """Run the callback on the session's receiving thread, not on a Python thread of its own.
+
+    zenoh-python's default hands each subscription its own thread, so samples of two topics sent one
+    after the other could reach their callbacks in either order. Lockstep and replay depend on that
+    order (a plan update published before a tick-ack must reach the executor before the tick it
+    released), so every subscription is delivered in the order its link received it. Callbacks must
+    therefore be quick: the services' callbacks decode and queue.
+    """
+    return zenoh.handlers.Callback(on_sample, indirect=False)
+
+
 class BusConfig(msgspec.Struct, frozen=True, forbid_unknown_fields=True):
     """How a process joins the bus.
 
@@ -244,7 +256,7 @@ class Bus:
             except Exception as err:  # one failing handler must not stop the session's thread
                 self._callback_failed(str(sample.key_expr), err)
 
-        return self._declare(self.session.declare_subscriber(key_expr, on_sample))
+        return self._declare(self.session.declare_subscriber(key_expr, _in_wire_order(on_sample)))
 
     def subscribe_raw(self, key_expr: str, callback: Callable[[zenoh.Sample], None]) -> zenoh.Subscriber:
         """Receive raw samples (recorder, introspection); callback errors are still contained."""
@@ -255,7 +267,7 @@ class Bus:
             received[0] += 1
             self._deliver(str(sample.key_expr), callback, sample)
 
-        return self._declare(self.session.declare_subscriber(key_expr, on_sample))
+        return self._declare(self.session.declare_subscriber(key_expr, _in_wire_order(on_sample)))
 
     def serve(self, key_expr: str, answer: Callable[[], msgspec.Struct]) -> zenoh.Queryable:
         """Answer queries on ``key_expr`` with a fresh message (introspection only)."""

@@ -28,7 +28,7 @@ processes:
   twin:
     command: $python -m services.twin
     subscribes: [executor/joint_command, executor/gripper_command, operator/injection,
-                 operator/episode, executor/tick_ack, reactivity/tick_ack]
+                 operator/episode, executor/tick_ack, reactivity/tick_ack, planner/tick_ack]
     publishes:
       - twin/observed: ObservedState
       - twin/world: WorldDescription
@@ -46,6 +46,7 @@ processes:
       - planner/update: PlanUpdate
       - planner/plan_failure: PlanFailure
       - planner/policy_result: PolicyResult
+      - planner/tick_ack: TickAck
 
   executor:
     command: $python -m services.executor

@@ -3,8 +3,8 @@
 Fed the episode's traffic in arrival order (:meth:`Scheduler.handle`), it
 returns the perturbations due now. Time is sim time: the stamp of the latest
 observed state. ``at_s`` counts from the executor's ``PlanEvent`` "accepted"
-(the plan starts on the next control period; planning itself takes sim time
-in lockstep, since the planner is not clocked). A step event is matched with
+(the plan starts on the next control period; in a scenario's lockstep stack
+planning takes no sim time, since the twin clocks the planner too). A step event is matched with
 the plan it belongs to, so ``after: {action: pick, step: close}`` finds the
 step of kind or name ``close`` in an action named ``pick``, in any revision;
 ``delay_s`` then counts from that event's stamp.

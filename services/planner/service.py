@@ -1,11 +1,16 @@
 """The planner on the bus: plan requests answered from the twin's latest view of the world.
 
-Zenoh callbacks only keep the newest observed state and world description and
-queue plan requests; the thread that calls :meth:`PlannerService.run` solves
-the requests one at a time, in arrival order, with the
+Zenoh callbacks only queue what arrives: observed states, world descriptions
+and requests, in one queue, in arrival order. The thread that calls
+:meth:`PlannerService.run` takes them in that order with the
 :class:`~services.planner.hybrid.HybridPlanner` built in ``setup()`` (so
-``ready`` means the planner can plan). The world description is the twin's
-periodic one, so a restarted planner needs to ask nobody for it.
+``ready`` means the planner can plan): a request is solved from the observed
+state and world that came before it, and each observed state is acknowledged
+with a tick-ack once everything before it is answered. A twin in lockstep that
+counts the planner among its clocked services therefore holds sim time while
+the planner works, so planning takes no sim time and a seeded run repeats
+whatever the machine's load. The world description is the twin's periodic
+one, so a restarted planner needs to ask nobody for it.
 
 Plan requests come from the operator (``operator/plan_request``) and from the
 executor (``executor/plan_request``: in ``between_steps`` mode it asks for a
@@ -55,6 +60,7 @@ from common.messages import (
     PlanRequest,
     PolicyResult,
     ReactionRequest,
+    TickAck,
     WorldDescription,
 )
 from common.messages.plan import FailureLayer
@@ -70,6 +76,7 @@ from common.topics import (
     POLICY_RESULT,
     REACTION,
     WORLD,
+    tick_ack_topic,
 )
 from services.planner.errors import (
     GeometryError,
@@ -204,10 +211,12 @@ class PlannerService(Service[PlannerConfig]):
 
     def __init__(self, config: PlannerConfig, bus: Bus) -> None:
         super().__init__(config, bus)
-        self._inbox: queue.SimpleQueue[PlanRequest | ReactionRequest] = queue.SimpleQueue()
+        self._inbox: queue.SimpleQueue[_Heard | PlanRequest | ReactionRequest] = queue.SimpleQueue()
         self.held = PlanStore(config.max_plans)
         self._observed: _Heard | None = None
         self._world: _Heard | None = None
+        self._twin_heard_at: float | None = None
+        """When the callback last received an observed state (the run thread may be busy solving)."""
         self._fault = ""
 
     def setup(self) -> None:
@@ -216,6 +225,7 @@ class PlannerService(Service[PlannerConfig]):
         self._failures = self.bus.publisher(PLAN_FAILURE)
         self._updates = self.bus.publisher(PLAN_UPDATE)
         self._results = self.bus.publisher(POLICY_RESULT)
+        self._acks = self.bus.publisher(tick_ack_topic(self.name))
         self.bus.subscribe(OBSERVED, self._on_observed)
         self.bus.subscribe(WORLD, self._on_world)
         started = time.perf_counter()
@@ -229,10 +239,23 @@ class PlannerService(Service[PlannerConfig]):
     def run(self, stop: threading.Event) -> None:
         while not stop.is_set():
             try:
-                request = self._inbox.get(timeout=0.1)
+                item = self._inbox.get(timeout=0.1)
             except queue.Empty:
                 continue
-            self.handle(request)
+            if isinstance(item, _Heard):
+                self._take(item)
+            else:
+                self.handle(item)
+
+    def _take(self, heard: _Heard) -> None:
+        """The newest observed state or world; an observed state's tick is acknowledged, since every
+        request that came before it has been answered."""
+        if isinstance(heard.msg, WorldDescription):
+            self._world = heard
+            return
+        self._observed = heard
+        stamp = heard.msg.header.stamp_ns
+        self._acks.publish(TickAck(header=self._acks.header(stamp), service=self.name, stamp_ns=stamp))
 
     def handle(self, request: PlanRequest | ReactionRequest) -> None:
         """Answer one request; whatever goes wrong, it is answered (see :meth:`_internal_error`)."""
@@ -255,10 +278,11 @@ class PlannerService(Service[PlannerConfig]):
         return "ready", ""
 
     def _on_observed(self, msg: ObservedState) -> None:
-        self._observed = _Heard(msg, time.monotonic())
+        self._twin_heard_at = time.monotonic()
+        self._inbox.put(_Heard(msg, self._twin_heard_at))
 
     def _on_world(self, msg: WorldDescription) -> None:
-        self._world = _Heard(msg, time.monotonic())
+        self._inbox.put(_Heard(msg, time.monotonic()))
 
     def _on_reaction(self, msg: ReactionRequest) -> None:
         """Queue the reactions the planner answers; the executor handles the other policies."""
@@ -408,10 +432,9 @@ class PlannerService(Service[PlannerConfig]):
 
     def _twin_silence(self) -> str:
         """A reason when the twin's observed state is older than ``twin_timeout_s``, else ``""``."""
-        observed = self._observed
-        if observed is None:
+        if self._twin_heard_at is None:
             return ""
-        silent_s = time.monotonic() - observed.at
+        silent_s = time.monotonic() - self._twin_heard_at
         if silent_s <= self.config.twin_timeout_s:
             return ""
         return (

@@ -110,6 +110,28 @@ def test_a_failing_callback_is_counted_and_the_subscription_keeps_working(bus):
     assert bus.stats.totals()["callback_errors"] == 1
 
 
+def test_messages_of_two_topics_arrive_in_the_order_they_were_sent(router, bus):
+    """Lockstep relies on it: what a peer publishes before its tick-ack reaches everyone before the tick
+    that ack releases, whichever topic it travels on."""
+    got = Inbox()
+    bus.subscribe(OBSERVED, lambda msg: got(("observed", msg.header.seq)))
+    bus.subscribe(tick_ack_topic("peer"), lambda msg: got(("ack", msg.header.seq)))
+    sent = []
+    with Bus(BusConfig(router=router), "sim", "peer") as peer:
+        observed_pub, ack_pub = peer.publisher(OBSERVED), peer.publisher(tick_ack_topic("peer"))
+        time.sleep(0.2)
+        for seq in range(400):
+            header = Header(robot="sim", seq=seq, stamp_ns=seq)
+            if seq % 3:
+                ack_pub.publish(TickAck(header=header, service="peer", stamp_ns=seq))
+                sent.append(("ack", seq))
+            else:
+                observed_pub.publish(observed(seq))
+                sent.append(("observed", seq))
+        wait_for(lambda: len(got) == len(sent))
+    assert got.items == sent
+
+
 def test_liveliness_is_seen_when_a_service_is_ready_and_lost_when_it_dies(router, tmp_path, bus):
     events = Inbox()
     bus.watch_alive(lambda robot, service, alive: events((robot, service, alive)))

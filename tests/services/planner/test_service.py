@@ -54,6 +54,7 @@ from common.topics import (
     REACTION,
     WORLD,
     health_topic,
+    tick_ack_topic,
 )
 from services.planner.errors import (
     DomainError,
@@ -419,3 +420,25 @@ def test_an_unexpected_error_inside_the_planner_still_answers_the_request_naming
     assert state == "degraded" and "'x-crash' crashed: RuntimeError" in reason
     ask(bus, "r-after-crash", [Fact("on", ("bottle", "ceiling"))])
     assert answers.wait("r-after-crash").layer == "input", "the planner keeps answering"
+
+
+def test_each_observed_tick_is_acked_once_every_request_before_it_is_answered(planner_here, bus):
+    """What a lockstep twin that clocks the planner relies on: a tick that came after a request is
+    acked only after the plan went out, so sim time stands still while the planner plans."""
+    seen: list[tuple[str, int]] = []
+    bus.subscribe(tick_ack_topic("planner"), lambda ack: seen.append(("ack", ack.stamp_ns)))
+    bus.subscribe(PLAN, lambda plan: seen.append(("plan", plan.header.stamp_ns)))
+    sim = Sim("coaster", 0)
+    sim.inject(SetNoise())
+    observed = bus.publisher(OBSERVED)
+    before, after = (sim.observe(Header("sim", 0, t)) for t in (7_000_000_000, 7_010_000_000))
+    observed.publish(before)
+    ask(bus, "r-held", ON_COASTER)
+    observed.publish(after)
+    wait_for(lambda: ("ack", after.header.stamp_ns) in seen, timeout=ANSWER_S)
+    ours = [s for s in seen if s[1] in (before.header.stamp_ns, after.header.stamp_ns)]
+    assert ours == [
+        ("ack", before.header.stamp_ns),
+        ("plan", before.header.stamp_ns),
+        ("ack", after.header.stamp_ns),
+    ]
