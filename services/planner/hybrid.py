@@ -15,6 +15,7 @@ from __future__ import annotations
 import msgspec
 
 from common.messages import (
+    Action,
     Fact,
     Header,
     ObjectDescription,
@@ -24,12 +25,16 @@ from common.messages import (
     WorldDescription,
 )
 from common.robot import Kinematics, load_robot
+from services.planner.errors import GroundingError, NoSymbolicPlanError
 from services.planner.scene_model import SceneModel
 from services.planner.symbolic import SymbolicPlan, TaskPlanner
 from services.planner.templates import Grounding, TemplateParams, load_template_params
 from services.planner.templates.actions import ground, objects_of
 
-__all__ = ["HybridPlanner"]
+__all__ = ["GROUNDING_RETRIES", "HybridPlanner"]
+
+GROUNDING_RETRIES = 2
+"""Task plans tried again without the reach an ungroundable action relied on."""
 
 
 class HybridPlanner:
@@ -71,14 +76,39 @@ class HybridPlanner:
         :class:`MalformedFactError`, :class:`NoSymbolicPlanError`) and
         :class:`GroundingError` when a step of the symbolic plan has no valid motion.
         """
-        symbolic = self.task.plan(observed, world, goal)
-        self.last_symbolic = symbolic
-        grounding = self.grounding(observed, world, symbolic.facts)
-        actions = [
-            ground(grounding, a.to_action(f"a{i}"), later=objects_of(symbolic.actions[i + 1 :]))
-            for i, a in enumerate(symbolic.actions)
-        ]
+        actions = self.task_actions(observed, world, goal)
         return Plan(header, plan_id, 0, list(goal), actions, request_id)
+
+    def task_actions(
+        self, observed: ObservedState, world: WorldDescription, goal: list[Fact], *, prefix: str = "a"
+    ) -> list[Action]:
+        """The task planned from ``observed`` and grounded, its action ids ``<prefix><i>``.
+
+        The reach table says which arm reaches what, not whether the other arm is in the way. When an
+        action cannot be grounded, the task is planned again without the ``reachable`` facts that
+        action relied on (so a place the holding arm cannot make becomes a handover), up to
+        :data:`GROUNDING_RETRIES` times; then the last :class:`GroundingError` is raised.
+        """
+        unreachable: set[Fact] = set()
+        failure: GroundingError | None = None
+        for _ in range(GROUNDING_RETRIES + 1):
+            try:
+                symbolic = self.task.plan(observed, world, goal, unreachable=unreachable)
+            except NoSymbolicPlanError:
+                if failure is None:
+                    raise
+                raise failure from None  # why the reach was dropped says more than "no plan without it"
+            self.last_symbolic = symbolic
+            try:
+                return _grounded(self.grounding(observed, world, symbolic.facts), symbolic, prefix)
+            except GroundingError as error:
+                failed = next(a for a in symbolic.actions if str(a) == error.action)
+                relied = {f for f in failed.preconditions if f.predicate == "reachable"} - unreachable
+                if not relied:
+                    raise
+                unreachable |= relied
+                failure = error
+        raise failure
 
     def grounding(self, observed: ObservedState, world: WorldDescription, facts: list[Fact]) -> Grounding:
         """The geometric state of ``observed``: joints, observed object poses, objects held in hand."""
@@ -103,6 +133,14 @@ class HybridPlanner:
             if fact.predicate == "bound" and fact.value and fact.args[0] in objects:
                 grounding.take_up(*fact.args)
         return grounding
+
+
+def _grounded(grounding: Grounding, symbolic: SymbolicPlan, prefix: str) -> list[Action]:
+    """Each action of ``symbolic`` with its steps, in order, from the state the one before left."""
+    return [
+        ground(grounding, a.to_action(f"{prefix}{i}"), later=objects_of(symbolic.actions[i + 1 :]))
+        for i, a in enumerate(symbolic.actions)
+    ]
 
 
 def _observed_objects(world: WorldDescription, observed: ObservedState) -> dict[str, ObjectDescription]:

@@ -124,13 +124,7 @@ class Policies:
         """A new task plan for the plan's goal from the observed symbolic state, grounded."""
         _current(plan, request)
         try:
-            symbolic = self.planner.task.plan(observed, world, plan.goal)
-            grounding = self.planner.grounding(observed, world, symbolic.facts)
-            prefix = f"r{plan.revision + 1}.a"
-            actions = [
-                ground(grounding, a.to_action(f"{prefix}{i}"), later=objects_of(symbolic.actions[i + 1 :]))
-                for i, a in enumerate(symbolic.actions)
-            ]
+            actions = self.planner.task_actions(observed, world, plan.goal, prefix=f"r{plan.revision + 1}.a")
         except PlannerError as error:
             raise NotApplicableError(f"symb.replan from the observed state: {error}") from None
         if not actions:

@@ -20,7 +20,7 @@ from __future__ import annotations
 
 import time
 import warnings
-from collections.abc import Iterable, Mapping, Sequence
+from collections.abc import Collection, Iterable, Mapping, Sequence
 from pathlib import Path
 from typing import NamedTuple
 
@@ -231,10 +231,21 @@ class TaskPlanner:
         facts = free_facts(observed.facts, self.robot.arms) + at_home_facts(observed.joints, self.robot)
         return facts + reachable_facts(reaches), reaches
 
-    def plan(self, observed: ObservedState, world: WorldDescription, goal: Sequence[Fact]) -> SymbolicPlan:
-        """Solve ``goal`` from what the twin observes; a failure names the things no arm reaches."""
+    def plan(
+        self,
+        observed: ObservedState,
+        world: WorldDescription,
+        goal: Sequence[Fact],
+        *,
+        unreachable: Collection[Fact] = (),
+    ) -> SymbolicPlan:
+        """Solve ``goal`` from what the twin observes; a failure names the things no arm reaches.
+
+        ``unreachable`` are ``reachable`` facts the reach table derives but the motion layer found no
+        valid motion for (an arm reaches the place, and the other arm is in the way): the plan must do
+        without them."""
         derived, reaches = self.derived_facts(observed, world)
-        facts = [*observed.facts, *derived]
+        facts = [*observed.facts, *(f for f in derived if f not in unreachable)]
         try:
             return self.symbolic.solve(self._types(world), facts, goal)
         except NoSymbolicPlanError as error:

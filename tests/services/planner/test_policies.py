@@ -16,6 +16,7 @@ import numpy as np
 import pytest
 
 from common.messages import (
+    Fact,
     MoveObject,
     ObjectDescription,
     ObjectInHandOffset,
@@ -247,6 +248,30 @@ def test_symb_replan_hands_the_bottle_over_with_a_plan_valid_for_both_arms(hybri
     assert place.args["a"] == "left" and place.steps[-2].releases == ["bottle"]
     replay(hybrid, coaster_moved, update, world)
     assert [a.id for a in spliced(plan, update).actions] == ["a0", "r1.a0", "r1.a1"]
+
+
+def test_symb_replan_hands_over_when_the_holding_arm_reaches_the_coaster_but_the_other_hand_is_in_the_way(
+    hybrid, policies, scene_start, planned
+):
+    """The reach table says both arms reach a coaster moved 9 cm toward the left arm, but every way the
+    right arm places there hits the left hand: the task is planned again without that reach."""
+    plan = planned("coaster").plan
+    sim = scene_start("coaster")
+    start = pose_to_arrays(sim.observe(H).objects["coaster"])[0]
+    run_first_action(sim, plan)
+    sim.inject(MoveObject("coaster", pose=Pose(position=Vec3(start[0] - 0.02, start[1] + 0.09, start[2]))))
+    sim.step(100)
+    observed, world = observe(sim)
+    derived = hybrid.task.derived_facts(observed, world)[0]
+    assert Fact("reachable", ("right", "coaster")) in derived, (
+        "the reach table alone would keep the right arm"
+    )
+    update = policies.answer(request("symb.replan", plan), plan, observed, world)
+    assert [(a.name, a.args.get("a") or a.args.get("to")) for a in update.actions] == [
+        ("handover", "left"),
+        ("place", "left"),
+    ]
+    replay(hybrid, Situation(plan, observed, world, request("symb.replan", plan)), update, world)
 
 
 def test_an_obstacle_on_the_shifted_path_stops_geom_adapt_and_geom_replan_goes_around_it(
