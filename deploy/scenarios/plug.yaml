@@ -1,7 +1,8 @@
 # Task 3 of the RT paper (VI-D): disconnecting a plug. Its release force
 # varies; the explicit disconnect RT, started by the pull step, sees the hand
-# catch up with its command when the plug comes free and ends the pull there
-# (step.complete) instead of pulling on.
+# catch up with its command when the plug comes free (about 0.1 s after, the
+# plug 6 to 12 mm out) and ends the pull there (step.complete) instead of
+# pulling on.
 name: plug
 description: The plug's release force varies; the disconnect RT ends the pull at the release.
 scene: plug

@@ -1,6 +1,10 @@
 # The plug that does not come out: its release force is beyond what the
-# gripper can pull. The disconnect RT sees no release before the pull ends, so
-# its timeout ladder runs (symb.replan, then teleop.error); the run answers
+# gripper can pull, and the fingers slip off it (from about 65 N). The hand's
+# lag drops as they do, but the plug is still seen in its socket: no release
+# for the disconnect RT, and no in_hand slip either (a seated plug is not
+# in_hand's business). The disconnect monitor times out 1.5 s into the pull,
+# while it runs, and its timeout ladder runs: symb.replan grasps and pulls
+# again, that pull times out too and climbs to teleop.error; the run answers
 # the operator request with abort, and the plug stays in.
 name: plug_stuck
 description: A stuck plug; the disconnect RT's timeout ladder escalates to the operator.

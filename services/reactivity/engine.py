@@ -9,6 +9,12 @@ Time is the sim time of the messages; the last observed stamp is "now".
 Per observed sample: activation (instances added or removed, parameters
 re-resolved when the action changes), explicit timeouts, every bank's batched
 measurement, the pending reaction's own deadlines, then selection.
+
+A sample older than the last one means the twin was reset to a new episode:
+every instance, the selection window, the pending reaction and the verdicts of
+the last episode are dropped, so an engine that ran episodes before answers a
+new one exactly as a fresh engine would (what makes a recorded run replayable
+into a fresh service).
 """
 
 from __future__ import annotations
@@ -36,7 +42,7 @@ from common.messages.reactivity import PendingReaction, ReactionEvent
 from services.reactivity.activation import Activation
 from services.reactivity.bank import Bank
 from services.reactivity.facts import ViewCache
-from services.reactivity.instances import Instance
+from services.reactivity.instances import Instance, monitor_id
 from services.reactivity.library import Library
 from services.reactivity.monitors import MonitorFunction
 from services.reactivity.parameters import Resolved
@@ -69,19 +75,11 @@ class Engine:
 
     def __init__(self, library: Library, config: EngineConfig | None = None) -> None:
         self.library = library
-        self.config = config = config or EngineConfig()
-        self.activation = Activation(library.rts)
-        self.banks: dict[type[MonitorFunction], Bank] = {}
-        self.selector = Selector(config.selection_window_s)
-        self.reactions = Reactions(config.robot, config.reply_timeout_s)
-        self.expected = ExpectedState(header=Header(robot=config.robot, seq=0, stamp_ns=0))
-        self.verdicts: dict[str, DetectorVerdict] = {}
+        self.config = config or EngineConfig()
+        self.expected = ExpectedState(header=self._header_at(0))
         self.now_ns = 0
-        self._views = ViewCache()
-        self._tables = TableCache()
         self._status_ns: int | None = None
-        self._infos: dict[str, tuple[Resolved, MonitorInfo]] = {}
-        self._changed = True
+        self._new_episode()
         self._handlers: dict[type, Callable[[Any], Out]] = {
             ObservedState: self.on_observed,
             ExpectedState: self.on_expected,
@@ -97,12 +95,35 @@ class Engine:
         return self._handlers[type(msg)](msg)
 
     def _header(self) -> Header:
-        return Header(robot=self.config.robot, seq=0, stamp_ns=self.now_ns)
+        return self._header_at(self.now_ns)
+
+    def _header_at(self, stamp_ns: int) -> Header:
+        return Header(robot=self.config.robot, seq=0, stamp_ns=stamp_ns)
+
+    def _new_episode(self) -> None:
+        """The state one episode builds up, empty: at the start and when the sim clock goes back."""
+        config = self.config
+        self.activation = Activation(self.library.rts)
+        self.banks: dict[type[MonitorFunction], Bank] = {}
+        self.selector = Selector(config.selection_window_s)
+        self.reactions = Reactions(config.robot, config.reply_timeout_s)
+        self.verdicts: dict[str, DetectorVerdict] = {}
+        self._views = ViewCache()
+        self._tables = TableCache()
+        self._infos: dict[str, tuple[Resolved, MonitorInfo]] = {}
+        self._untriggered: dict[tuple[str, str], int] = {}
+        """(plan id, explicit monitor less its step) -> its runs in a row that ended without triggering."""
+        self._changed = True
 
     # -- inputs -------------------------------------------------------------
 
     def on_observed(self, obs: ObservedState) -> Out:
-        self.now_ns = now = obs.header.stamp_ns
+        now = obs.header.stamp_ns
+        if now < self.now_ns:
+            self._new_episode()
+            if self.expected.header.stamp_ns > now:  # the last episode's plan, not this one's
+                self.expected = ExpectedState(header=self._header_at(now))
+        self.now_ns = now
         snap = Snapshot(
             obs, self.expected, self._views.views(obs, self.expected), self.verdicts, self._tables
         )
@@ -215,14 +236,26 @@ class Engine:
         return Rung(inst.id, ladder, 0, trigger) if ladder else None
 
     def _timeouts(self, gone: list[Instance], why: str, out: Out) -> list[Rung]:
-        """Timeout rungs for explicit monitors that ended without having triggered."""
+        """Timeout rungs for explicit monitors that ended without having triggered.
+
+        A run that follows runs of the same RT and binding in the plan that ended so too (the pull
+        retried by a replan) starts a rung up for each: what they got was applied, and failed again.
+        """
         rungs = []
         for inst in gone:
             ladder = tuple(inst.rt.template.reaction.timeout)
-            if inst.step is None or inst.fired or not ladder:
+            if inst.step is None or not ladder:
                 continue
+            key = (inst.step.plan_id, monitor_id(inst.rt.name, inst.binding))
+            if inst.fired:
+                self._untriggered.pop(key, None)
+                continue
+            retries = self._untriggered.get(key, 0)
+            self._untriggered[key] = retries + 1
             seconds = (self.now_ns - inst.started_ns) / 1e9
             detail = f"{inst.id} {why} after {seconds:.3f} s without triggering"
+            if retries:
+                detail += f", as the {retries} run(s) of it before did"
             trigger = Trigger(
                 rt=inst.rt.name,
                 monitor_id=inst.id,
@@ -230,12 +263,15 @@ class Engine:
                 detail=detail,
                 stamp_ns=self.now_ns,
             )
+            rung = Rung(
+                inst.id, ladder, min(retries, len(ladder)), trigger, (inst.step.action_id, inst.step.step_id)
+            )
             out.append(
                 ReactionEvent(
-                    self._header(), "timed_out", policy=ladder[0], monitors=[inst.id], detail=detail
+                    self._header(), "timed_out", policy=rung.policy, monitors=[inst.id], detail=detail
                 )
             )
-            rungs.append(Rung(inst.id, ladder, 0, trigger, (inst.step.action_id, inst.step.step_id)))
+            rungs.append(rung)
         return rungs
 
     def _select(self, rungs: list[Rung], out: Out) -> None:

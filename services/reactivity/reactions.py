@@ -18,10 +18,17 @@ executor reports the plan update *applied* (only then do its monitors re-arm,
 against the new expected state); ``step.complete`` when its step ends;
 ``exec.halt`` when the monitors that asked for it are clear again (the halt's
 cause is gone); ``teleop.error`` when the plan or the step moved on.
+
+Request ids are ``rx<n>-<plan id>``, ``n`` counting the requests about that
+plan: unique (plan ids are), and made from the inputs alone, so a fresh
+service fed a recording mints the ids the planner's and executor's recorded
+answers name (a count over the service's life or its wall time would not).
+Requests outside any plan are ``rx<n>-idle-<sim ns>``.
 """
 
 from __future__ import annotations
 
+from collections import Counter
 from collections.abc import Callable
 from dataclasses import dataclass, field
 
@@ -78,7 +85,7 @@ class Reactions:
         self.robot = robot
         self.reply_timeout_ns = round(reply_timeout_s * 1e9)
         self.pending: Pending | None = None
-        self._count = 0
+        self._counts: Counter[str] = Counter()
 
     def _header(self, now_ns: int) -> Header:
         return Header(robot=self.robot, seq=0, stamp_ns=now_ns)
@@ -107,11 +114,10 @@ class Reactions:
     ) -> ReactionRequest:
         """A new request for these rungs, about where the plan stands now (or the step a timed-out
         explicit monitor ran with); it becomes the pending one."""
-        self._count += 1
         action_id, step_id = next((r.step for r in rungs.values() if r.step), (exp.action_id, exp.step_id))
         request = ReactionRequest(
             header=self._header(now_ns),
-            request_id=f"rx{self._count}-{now_ns}",
+            request_id=self._request_id(exp.plan_id, now_ns),
             policy=highest(rungs.values()),
             plan_id=exp.plan_id,
             revision=exp.revision,
@@ -124,6 +130,11 @@ class Reactions:
         )
         self.pending = Pending(request, rungs, now_ns, _context(exp))
         return request
+
+    def _request_id(self, plan_id: str, now_ns: int) -> str:
+        self._counts[plan_id] += 1
+        n = self._counts[plan_id]
+        return f"rx{n}-{plan_id}" if plan_id else f"rx{n}-idle-{now_ns}"
 
     def select(self, batch: list[Rung], exp: ExpectedState, now_ns: int) -> Resolution:
         """A closed selection window: request it, supersede the pending one, or merge into it."""

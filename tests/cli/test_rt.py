@@ -47,7 +47,7 @@ def test_list_shows_each_rt_with_its_function_and_ladders(tmp_path):
     assert set(rows) == {"in_hand", "object_localization", "estop", "disconnect", "upright"}
     assert (
         rows["disconnect"]["timeout"] == ["symb.replan", "teleop.error"]
-        and rows["disconnect"]["timeout_s"] == 8
+        and rows["disconnect"]["timeout_s"] == 1.5
     )
     assert rows["object_localization"]["function"] == rows["in_hand"]["function"] == "pose_deviation"
 
@@ -67,7 +67,7 @@ def test_explain_gives_the_parameter_set_in_effect_and_its_level():
 def test_explain_matches_bindings_and_prints_a_table():
     done = rtamp("explain", "object_localization", "--action", "place", "--bind", "?object=coaster")
     assert done.exit_code == 0, done.output
-    assert "actions.place.args[0]" in done.output and "0.015" in done.output
+    assert "actions.place.args[0]" in done.output and "0.005" in done.output
 
 
 def test_explain_of_an_unknown_rt_lists_the_loaded_ones():

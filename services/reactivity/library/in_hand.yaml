@@ -1,9 +1,12 @@
 # In Hand (RT paper, sections III-A, IV, VI-A): the object in a hand sits where
 # the plan put it. One monitor per `bound(?object, ?hand)` the plan expects,
 # from the grasp to the release, comparing the object's observed pose in the
-# hand's frame with the planned grasp transform.
+# hand's frame with the planned grasp transform. Not while the object is
+# observed connected (a plug grasped in its socket): it is where the socket
+# holds it, not where the hand carries it, and whether the pull frees it is
+# the disconnect RT's business; the monitor starts once it comes out.
 description: The pose of a held object in its hand matches the planned grasp.
-activation: "expected: bound(?object, ?hand)"
+activation: "expected: bound(?object, ?hand) and observed: not connected(?object, ?_socket)"
 monitoring:
   function: pose_deviation
   state: in_hand(?object, ?hand)

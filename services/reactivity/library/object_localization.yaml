@@ -19,7 +19,11 @@ parameters:
       args:
         - match: {r: narrow_bottle, "?object": narrow_bottle}
           params: {position_m: 0.006}
+    # The coaster the bottle goes on: the twin wants the bottle within 1 cm of its
+    # centre, so a coaster off by more than half that is corrected. A coaster
+    # moved while the robot grasps is corrected once at the pick's 3 cm, while
+    # it still slides; the rest of its move shows when the place begins.
     place:
       args:
         - match: {"?object": coaster}
-          params: {position_m: 0.015}
+          params: {position_m: 0.005}

@@ -12,7 +12,14 @@ from __future__ import annotations
 import importlib
 from importlib.metadata import entry_points
 
-from services.reactivity.monitors.base import Context, Measure, MonitorFunction, Param, StateError
+from services.reactivity.monitors.base import (
+    Conditions,
+    Context,
+    Measure,
+    MonitorFunction,
+    Param,
+    StateError,
+)
 from services.reactivity.monitors.fact import FactMonitor
 from services.reactivity.monitors.learned_failure import LearnedFailure
 from services.reactivity.monitors.pose_deviation import PoseDeviation
@@ -20,6 +27,7 @@ from services.reactivity.monitors.signal_drop import SignalDrop
 
 __all__ = [
     "ENTRY_POINT_GROUP",
+    "Conditions",
     "Context",
     "Measure",
     "MonitorFunction",

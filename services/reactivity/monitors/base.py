@@ -6,6 +6,11 @@ changes) and, per sample, parameter columns (one array per parameter) and a
 per-instance ``memory`` array it may update (the peak of a signal, say). It
 answers with a :class:`Measure`; debouncing in sim time, arming and
 re-arming are the bank's job, the same for every function.
+
+A function that reads one atom may let a state add conditions after it
+(``ee_lag(?hand) and observed: not connected(?p, ?s)``): it then counts a
+violation only on samples where they hold (:class:`Conditions`), which tells
+apart two causes of the same signal with the facts the state already has.
 """
 
 from __future__ import annotations
@@ -17,10 +22,10 @@ from typing import Any, ClassVar, NamedTuple
 import numpy as np
 
 from common.messages import Pose
-from services.reactivity.conditions import Condition, Literal
+from services.reactivity.conditions import Condition, Literal, match
 from services.reactivity.snapshot import Snapshot
 
-__all__ = ["Context", "Measure", "MonitorFunction", "Param", "StateError"]
+__all__ = ["Conditions", "Context", "Measure", "MonitorFunction", "Param", "StateError"]
 
 
 class StateError(ValueError):
@@ -101,13 +106,45 @@ class MonitorFunction(ABC):
         return Context(detail="")
 
 
-def single_atom(state: Condition, accepted: dict[str, tuple[str, ...]], function: str) -> None:
+class Conditions:
+    """Whether each instance's conditions (grounded literals; none: always) hold on a sample.
+
+    Matching is redone only when a fact view changed (an unchanged view is the
+    same object), so most samples reuse the last answer.
+    """
+
+    def __init__(self, literals: list[tuple[Literal, ...]]) -> None:
+        self.conditions = [Condition(" and ".join(map(str, ls)), ls) if ls else None for ls in literals]
+        self._views: tuple[Any, ...] | None = None
+        self._holds = np.ones(len(literals), dtype=bool)
+
+    def holds(self, snap: Snapshot) -> np.ndarray:
+        """``(N,)`` bool: the conditions of each instance hold on ``snap``."""
+        views = tuple(snap.views.values())
+        if self._views is None or any(a is not b for a, b in zip(views, self._views, strict=True)):
+            self._views = views
+            self._holds = np.array(
+                [c is None or bool(match(c, snap.views)) for c in self.conditions], dtype=bool
+            )
+        return self._holds
+
+    def text(self, row: int) -> str:
+        """Instance ``row``'s conditions as written, grounded ("" when it has none)."""
+        condition = self.conditions[row]
+        return condition.text if condition else ""
+
+
+def single_atom(
+    state: Condition, accepted: dict[str, tuple[str, ...]], function: str, *, conditions: bool = False
+) -> None:
     """Check that ``state`` is one positive atom among ``accepted`` (name -> argument names;
-    a name in brackets, ``[axis]``, is optional)."""
+    a name in brackets, ``[axis]``, is optional), followed, if the function takes ``conditions``,
+    by any literals (see :class:`Conditions`)."""
     shown = ", ".join(f"{n}({', '.join(args)})" for n, args in accepted.items())
     lits = state.literals
-    if len(lits) != 1 or lits[0].negated:
-        raise StateError(f"{function} reads one state, one of {shown}; got {state.text!r}")
+    if lits[0].negated or (len(lits) > 1 and not conditions):
+        after = "; conditions may follow it (and observed: ...)" if conditions else ""
+        raise StateError(f"{function} reads one state, one of {shown}{after}; got {state.text!r}")
     atom = lits[0].atom
     if atom.predicate not in accepted:
         raise StateError(f"{function} cannot read {atom.predicate!r}; expected one of {shown}")

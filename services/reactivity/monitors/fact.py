@@ -8,12 +8,10 @@ fact views are unchanged, which is most samples.
 
 from __future__ import annotations
 
-from typing import Any
-
 import numpy as np
 
-from services.reactivity.conditions import Condition, Literal, match
-from services.reactivity.monitors.base import Context, Measure, MonitorFunction
+from services.reactivity.conditions import Condition, Literal
+from services.reactivity.monitors.base import Conditions, Context, Measure, MonitorFunction
 from services.reactivity.snapshot import Snapshot
 
 __all__ = ["FactMonitor"]
@@ -21,8 +19,8 @@ __all__ = ["FactMonitor"]
 
 class _Prepared:
     def __init__(self, states: list[tuple[Literal, ...]]) -> None:
-        self.conditions = [Condition(" and ".join(map(str, lits)), lits) for lits in states]
-        self.views: Any = None
+        self.conditions = Conditions(states)
+        self.holds: np.ndarray | None = None
         self.result: Measure | None = None
 
 
@@ -40,13 +38,11 @@ class FactMonitor(MonitorFunction):
     def measure(
         self, prepared: _Prepared, snap: Snapshot, params: dict[str, np.ndarray], memory: np.ndarray
     ) -> Measure:
-        views = tuple(snap.views.values())
-        last = prepared.views
-        if prepared.result is None or any(a is not b for a, b in zip(views, last, strict=True)):
-            prepared.views = views
-            broken = np.array([not match(c, snap.views) for c in prepared.conditions], dtype=bool)
-            prepared.result = Measure(broken.astype(float), np.full(len(broken), 0.5), broken, ~broken)
+        holds = prepared.conditions.holds(snap)
+        if prepared.result is None or holds is not prepared.holds:
+            prepared.holds, broken = holds, ~holds
+            prepared.result = Measure(broken.astype(float), np.full(len(broken), 0.5), broken, holds)
         return prepared.result
 
     def context(self, prepared: _Prepared, snap: Snapshot, row: int) -> Context:
-        return Context(detail=f"assumption broken: {prepared.conditions[row].text}")
+        return Context(detail=f"assumption broken: {prepared.conditions.text(row)}")

@@ -8,17 +8,21 @@ monitor keeps the peak since it was armed; once the peak has reached
 ``min_peak`` it triggers when the signal is below ``(1 - drop_fraction)``
 times the peak (for ``debounce_s``). With ``smooth_s`` the signal is first
 smoothed (exponentially, that time constant in sim time): a peak and a drop of
-sensor noise then do not count as the plug's.
+sensor noise then do not count as the plug's. Conditions may follow the signal
+(``ee_lag(?hand) and observed: not connected(?p, ?s)``): a drop counts only
+while they hold, so a hand that loses its grip on a plug still seated (its lag
+drops too) is not taken for the plug coming free.
 """
 
 from __future__ import annotations
 
-from typing import ClassVar
+from typing import ClassVar, NamedTuple
 
 import numpy as np
 
 from services.reactivity.conditions import Condition, Literal
 from services.reactivity.monitors.base import (
+    Conditions,
     Context,
     Measure,
     MonitorFunction,
@@ -32,6 +36,13 @@ __all__ = ["SignalDrop"]
 
 STATES = {"ee_lag": ("hand", "[axis]"), "tracking_error": ("arm",)}
 AXES = {"x": 0, "y": 1, "z": 2, "norm": None}
+
+
+class _Prepared(NamedTuple):
+    """Per instance: the signal's kind and arguments; the conditions a drop needs."""
+
+    signals: list[tuple[str, tuple[str, ...]]]
+    conditions: Conditions
 
 
 def _signal(snap: Snapshot, kind: str, args: tuple[str, ...]) -> float:
@@ -60,34 +71,33 @@ class SignalDrop(MonitorFunction):
 
     @classmethod
     def check_state(cls, state: Condition) -> None:
-        single_atom(state, STATES, cls.name)
+        single_atom(state, STATES, cls.name, conditions=True)
         atom = state.literals[0].atom
         if atom.predicate == "ee_lag" and len(atom.args) == 2 and atom.args[1] not in AXES:
             raise StateError(f"the axis of ee_lag is one of {', '.join(AXES)}; got {atom.args[1]!r}")
 
-    def prepare(self, states: list[tuple[Literal, ...]]) -> list[tuple[str, tuple[str, ...]]]:
-        return [(lit.atom.predicate, tuple(str(a) for a in lit.atom.args)) for (lit,) in states]
+    def prepare(self, states: list[tuple[Literal, ...]]) -> _Prepared:
+        signals = [(lits[0].atom.predicate, tuple(str(a) for a in lits[0].atom.args)) for lits in states]
+        return _Prepared(signals, Conditions([lits[1:] for lits in states]))
 
     def measure(
-        self,
-        prepared: list[tuple[str, tuple[str, ...]]],
-        snap: Snapshot,
-        params: dict[str, np.ndarray],
-        memory: np.ndarray,
+        self, prepared: _Prepared, snap: Snapshot, params: dict[str, np.ndarray], memory: np.ndarray
     ) -> Measure:
-        raw = np.array([_signal(snap, kind, args) for kind, args in prepared], dtype=float)
+        raw = np.array([_signal(snap, kind, args) for kind, args in prepared.signals], dtype=float)
         value = _smoothed(raw, memory, params["smooth_s"], snap.now_ns)
         peak = memory[:, 0]
         np.fmax(peak, value, out=peak)
         armed = peak >= params["min_peak"]
         threshold = np.where(armed, peak * (1.0 - params["drop_fraction"]), params["min_peak"])
-        violated = armed & (value < threshold)  # NaN (no data) compares False
+        violated = armed & (value < threshold) & prepared.conditions.holds(snap)  # NaN compares False
         clear = ~violated & ~np.isnan(value)
         return Measure(value, threshold, violated, clear)
 
-    def context(self, prepared: list[tuple[str, tuple[str, ...]]], snap: Snapshot, row: int) -> Context:
-        kind, args = prepared[row]
-        return Context(detail=f"{kind}({', '.join(args)}) dropped from its peak")
+    def context(self, prepared: _Prepared, snap: Snapshot, row: int) -> Context:
+        kind, args = prepared.signals[row]
+        detail = f"{kind}({', '.join(args)}) dropped from its peak"
+        conditions = prepared.conditions.text(row)
+        return Context(detail=f"{detail} with {conditions}" if conditions else detail)
 
 
 def _smoothed(raw: np.ndarray, memory: np.ndarray, tau_s: np.ndarray, now_ns: int) -> np.ndarray:

@@ -26,6 +26,8 @@ from tests.services.reactivity.builders import (
 
 IN_HAND = "in_hand(hand=right, object=container)"
 TARGET = "object_localization(object=target)"
+PULL = {"a": "right", "p": "plug", "s": "socket", "hand": "right"}
+DISCONNECT = "disconnect(a=right, hand=right, p=plug, s=socket)"
 
 
 def _triggers(action: str, args: dict[str, str], dx: float) -> bool:
@@ -118,7 +120,7 @@ def _disconnect_engine():
     eng.handle(
         expected("unplug", {}, commanded_ee={"right": Pose(position=Vec3(0.3, 0.0, 0.1))}, step="pull")
     )
-    eng.handle(monitor_command("start", "disconnect", "pull", {"hand": "right"}))
+    eng.handle(monitor_command("start", "disconnect", "pull", PULL))
     return eng
 
 
@@ -133,16 +135,16 @@ def test_disconnect_is_started_by_its_step_and_completes_it_on_the_drop():
     assert 26 * PERIOD_NS <= req.header.stamp_ns <= 23 * PERIOD_NS + 100 * MS
     out = eng.handle(step_event("pull", "preempted"))
     assert [e.kind for e in events(out)] == ["resolved"]
-    assert "disconnect(hand=right)@pull" not in {m.monitor_id for m in eng.status().monitors}
+    assert f"{DISCONNECT}@pull" not in {m.monitor_id for m in eng.status().monitors}
 
 
 def test_disconnect_runs_its_timeout_ladder_when_no_drop_comes_within_timeout_s():
     eng = _disconnect_engine()
-    out = run(eng, [_pulling(t, 0.012) for t in range(0, 8_030 * MS, PERIOD_NS)])
+    out = run(eng, [_pulling(t, 0.012) for t in range(0, 1_530 * MS, PERIOD_NS)])
     (req,) = requests(out)
-    assert req.policy == "symb.replan" and req.header.stamp_ns == 8_010 * MS
+    assert req.policy == "symb.replan" and req.header.stamp_ns == 1_510 * MS
     (timed_out,) = events(out, "timed_out")
-    assert "timed out after 8.000 s" in timed_out.detail
+    assert "timed out after 1.500 s" in timed_out.detail
     (nxt,) = requests(eng.handle(not_applicable(req)))
     assert nxt.policy == "teleop.error"
 
@@ -155,7 +157,38 @@ def test_disconnect_stops_with_its_step_and_then_runs_its_timeout_ladder():
     (req,) = requests(run(eng, samples(10 * PERIOD_NS, 2)))
     assert req.policy == "symb.replan"
     assert (req.action_id, req.step_id) == ("p1-a1", "pull"), "about the step it ran with, not the next one"
-    assert "disconnect(hand=right)@pull" not in {m.monitor_id for m in eng.status().monitors}
+    assert f"{DISCONNECT}@pull" not in {m.monitor_id for m in eng.status().monitors}
+
+
+def _pull(eng, step: str, start_ns: int, lags: list[float]) -> list:
+    """The plan at ``step``, which starts the disconnect monitor at ``start_ns`` and pulls with these
+    hand lags, a sample each; what the engine said."""
+    commanded = {"right": Pose(position=Vec3(0.3, 0.0, 0.1))}
+    eng.handle(expected("unplug", {}, commanded_ee=commanded, step=step))
+    eng.handle(monitor_command("start", "disconnect", step, PULL, t_ns=start_ns))
+    return run(eng, [_pulling(start_ns + i * PERIOD_NS, lag) for i, lag in enumerate(lags)])
+
+
+STUCK = [0.012] * 153
+"""Past the timeout, never dropping."""
+
+
+def test_a_pull_that_times_out_again_after_its_replan_climbs_the_ladder_until_one_completes():
+    eng = _disconnect_engine()
+    (replan,) = requests(run(eng, [_pulling(t, 0.012) for t in range(0, 1_530 * MS, PERIOD_NS)]))
+    eng.handle(applied(replan))
+    out = _pull(eng, "r1.pull", 2_000 * MS, STUCK)
+    (operator,) = requests(out)
+    assert (operator.policy, operator.step_id, operator.attempt) == ("teleop.error", "r1.pull", 0)
+    (timed_out,) = events(out, "timed_out")
+    assert timed_out.policy == "teleop.error" and "as the 1 run(s) of it before did" in timed_out.detail
+    eng.handle(step_event("r1.pull", "preempted"))
+    assert [r.policy for r in requests(_pull(eng, "r2.pull", 4_000 * MS, STUCK))] == ["teleop.error"]
+    eng.handle(step_event("r2.pull", "preempted"))
+    (complete,) = requests(_pull(eng, "r3.pull", 6_000 * MS, [0.001] * 3 + [0.012] * 20 + [0.002] * 12))
+    assert complete.policy == "step.complete"
+    eng.handle(step_event("r3.pull", "finished"))
+    assert [r.policy for r in requests(_pull(eng, "r4.pull", 7_000 * MS, STUCK))] == ["symb.replan"]
 
 
 def test_estop_wins_over_everything_on_the_first_sample_that_shows_it():
@@ -189,6 +222,23 @@ def test_monitors_re_arm_only_when_the_executor_reports_the_update_applied():
     eng.handle(applied(req))
     (again,) = requests(run(eng, samples(82 * PERIOD_NS, 20, container_dx=0.05)))
     assert again.request_id != req.request_id and again.revision == 1
+
+
+def _episode(eng, plan: str) -> list:
+    """One episode from sim time 0: the pour of ``plan`` with the container slipping, never answered."""
+    eng.handle(expected("pour", plan=plan))
+    return run(eng, samples(0, 30, container_dx=0.05))
+
+
+def test_a_sim_clock_that_goes_back_starts_a_new_episode_answered_as_a_fresh_engine_answers_it():
+    eng = engine()
+    (stale,) = requests(_episode(eng, "p1"))
+    assert eng.reactions.pending is not None, "the first episode ends with its request unanswered"
+    again = _episode(eng, "p2")
+    assert again == _episode(engine(), "p2"), "nothing of the last episode is left"
+    (req,) = requests(again)
+    assert req.request_id != stale.request_id and req.supersedes == "" and req.plan_id == "p2"
+    assert requests(eng.handle(not_applicable(stale))) == [], "answers to the last episode are ignored"
 
 
 def test_a_new_rt_with_a_learned_failure_monitor_from_a_temporary_directory(tmp_path):

@@ -5,6 +5,7 @@ from __future__ import annotations
 import math
 import textwrap
 
+import msgspec
 import numpy as np
 import pytest
 
@@ -43,6 +44,7 @@ def measure(function: type[MonitorFunction], states: list[tuple[str, dict]], sna
 
 
 HELD = ("in_hand(?o, ?h)", {"o": "container", "h": "right"})
+PLUG = {"h": "right", "p": "plug", "s": "socket"}
 
 
 def test_pose_deviation_compares_an_object_in_hand_in_the_hands_frame():
@@ -157,6 +159,36 @@ def test_signal_drop_smoothed_ignores_a_noise_spike_and_its_fall_but_not_a_lasti
 
     assert not fired([0.002] * 5 + [0.006] + [0.001] * 20), "one noisy sample is no peak"
     assert fired([0.002] * 5 + [0.008] * 30 + [0.001] * 20), "a lag that built up and fell is"
+
+
+def test_signal_drop_counts_a_drop_only_while_the_conditions_after_its_signal_hold():
+    exp = expected(commanded_ee={"right": Pose(position=Vec3(0.3, 0.0, 0.1))})
+    state = ground(parse("ee_lag(?h, x) and observed: not connected(?p, ?s)").literals, PLUG)
+    fn = SignalDrop()
+    prepared = fn.prepare([state])
+    params = {"min_peak": np.array([0.01]), "drop_fraction": np.array([0.5])}
+    params |= {"debounce_s": np.array([0.0]), "smooth_s": np.array([0.0])}
+    memory = np.array([SignalDrop.memory_start])
+    seated = [Fact("connected", ("plug", "socket"))]
+
+    def violated(lag: float, facts: list[Fact]) -> bool:
+        obs = msgspec.structs.replace(_lagging(0, lag), facts=facts)
+        return bool(fn.measure(prepared, snapshot(obs, exp), params, memory).violated[0])
+
+    assert [violated(lag, seated) for lag in (0.004, 0.015, 0.02, 0.004)] == [False] * 4, "a slip"
+    assert violated(0.004, []), "the same drop, the plug out"
+    detail = fn.context(prepared, snapshot(_lagging(0, 0.004), exp), 0).detail
+    assert detail == "ee_lag(right, x) dropped from its peak with observed: not connected(plug, socket)"
+
+
+def test_conditions_may_follow_the_signal_of_signal_drop_only():
+    SignalDrop.check_state(parse("ee_lag(?h) and observed: not connected(?p, ?s) and expected: step(pull)"))
+    with pytest.raises(
+        StateError, match=r"reads one state, one of ee_lag\(hand, \[axis\]\).*; conditions may"
+    ):
+        SignalDrop.check_state(parse("not ee_lag(?h)"))
+    with pytest.raises(StateError, match="pose_deviation reads one state"):
+        PoseDeviation.check_state(parse("in_hand(?o, ?h) and observed: not connected(?o, ?_s)"))
 
 
 def test_signal_drop_axis_is_checked_at_load():

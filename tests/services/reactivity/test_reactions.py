@@ -91,6 +91,28 @@ def test_teleop_resolves_when_the_plan_moves_on():
     assert rx.on_sample(expected(step="s2"), 2 * MS, lambda _m: True).rearm == ["a"]
 
 
+def _ids(plan: str, escalations: int) -> list[str]:
+    """The ids of one request and its escalations about ``plan``, requested at 5 ms."""
+    rx, exp = Reactions("sim", reply_timeout_s=2.0), expected(plan=plan)
+    ladder = rung("a", "geom.adapt", "geom.replan", "symb.replan")
+    (req,) = requests(rx.select([ladder], exp, 5 * MS).messages)
+    ids = [req.request_id]
+    for i in range(escalations):
+        (req,) = requests(rx.on_policy_result(not_applicable(req), exp, (6 + i) * MS).messages)
+        ids.append(req.request_id)
+    return ids
+
+
+def test_request_ids_count_per_plan_so_the_same_inputs_give_the_same_ids_and_plans_never_share_one():
+    first = _ids("plan-a", 2)
+    assert first == ["rx1-plan-a", "rx2-plan-a", "rx3-plan-a"]
+    assert _ids("plan-a", 2) == first, "a fresh service fed the same messages mints the same ids"
+    assert not set(_ids("plan-b", 2)) & set(first)
+    rx = Reactions("sim", reply_timeout_s=2.0)
+    (idle,) = requests(rx.select([rung("estop", "exec.halt")], expected(plan=""), 7 * MS).messages)
+    assert idle.request_id == "rx1-idle-7000000", "outside a plan, the sim time tells requests apart"
+
+
 def test_severity_order_is_the_papers():
     assert sorted(SEVERITY, key=SEVERITY.get) == [
         "step.complete", "geom.adapt", "geom.replan", "symb.replan", "teleop.error", "exec.halt"

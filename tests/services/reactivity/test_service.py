@@ -44,6 +44,8 @@ from tests.services.reactivity.builders import (
 )
 
 IN_HAND = "in_hand(hand=right, object=container)"
+PULL = {"a": "right", "p": "plug", "s": "socket", "hand": "right"}
+DISCONNECT = "disconnect(a=right, hand=right, p=plug, s=socket)@pull"
 TARGET = "object_localization(object=target)"
 INPUT_TOPICS = {
     "ExpectedState": EXPECTED,
@@ -218,26 +220,26 @@ def _pull(i: int, lag: float) -> ObservedState:
 
 def test_disconnect_completes_its_step_on_the_drop_and_stops_with_it(driver):
     driver.send(expected("unplug", {}, step="pull", commanded_ee={"right": Pose(position=Vec3(0.3, 0, 0.1))}))
-    driver.send(monitor_command("start", "disconnect", "pull", {"hand": "right"}))
+    driver.send(monitor_command("start", "disconnect", "pull", PULL))
     assert driver.run([_pull(i, 0.012) for i in range(10)]) == []
-    assert "disconnect(hand=right)@pull" in {m.monitor_id for m in driver.status_at(t(9)).monitors}
+    assert DISCONNECT in {m.monitor_id for m in driver.status_at(t(9)).monitors}
     (req,) = driver.run([_pull(i, 0.001) for i in range(10, 22)])
     assert req.policy == "step.complete" and req.step_id == "pull"
     driver.send(step_event("pull", "preempted"))
     driver.run([_pull(22, 0.001)])
-    assert "disconnect(hand=right)@pull" not in {m.monitor_id for m in driver.status_at(t(22)).monitors}
+    assert DISCONNECT not in {m.monitor_id for m in driver.status_at(t(22)).monitors}
     assert driver.events[-1].kind == "resolved"
 
 
 def test_disconnect_runs_its_timeout_ladder_when_no_drop_comes_within_timeout_s(driver):
     driver.send(expected("unplug", {}, step="pull", commanded_ee={"right": Pose(position=Vec3(0.3, 0, 0.1))}))
-    driver.send(monitor_command("start", "disconnect", "pull", {"hand": "right"}, t_ns=t(0)))
+    driver.send(monitor_command("start", "disconnect", "pull", PULL, t_ns=t(0)))
     slow = [
         msgspec.structs.replace(_pull(0, 0.012), header=observed(i * 10 * PERIOD_NS).header)
-        for i in range(1, 83)
+        for i in range(1, 18)
     ]
     (req,) = driver.run(slow)
-    assert req.policy == "symb.replan" and req.header.stamp_ns >= t(0) + 8_000_000_000
+    assert req.policy == "symb.replan" and req.header.stamp_ns >= t(0) + 1_500_000_000
     assert any(e.kind == "timed_out" for e in driver.events)
 
 

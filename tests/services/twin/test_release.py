@@ -1,4 +1,5 @@
-"""The plug's weld: holds under gravity and small pulls, lets go above a release force drawn per seed."""
+"""The plug's weld: holds under gravity and small pulls, lets go above a release force drawn per seed;
+only a pull out of the socket counts, never a push into it or a shove sideways."""
 
 from __future__ import annotations
 
@@ -10,7 +11,12 @@ from tests.services.twin.scripted import H, facts, steps
 
 
 def pull(sim, force_n: float) -> None:
-    sim.data.xfrc_applied[sim.model.body("plug").id, :3] = [-force_n, 0.0, 0.0]
+    push(sim, [-force_n, 0.0, 0.0])
+
+
+def push(sim, force_n: list[float]) -> None:
+    """A force (N, world axes) on the plug: the socket's face looks to -x, so -x pulls the plug out."""
+    sim.data.xfrc_applied[sim.model.body("plug").id, :3] = force_n
 
 
 def test_release_force_is_drawn_from_the_seed():
@@ -44,3 +50,16 @@ def test_plug_releases_once_the_pull_exceeds_the_release_force(plug_sim):
     assert release.released_ns == pytest.approx(sim.time_ns, abs=sim.dt_ns)
     steps(sim, 0.2)
     assert sim.outcome(H).measures["plug_travel_m"] > 0.01
+
+
+def test_a_push_into_the_socket_or_a_shove_sideways_pulls_no_plug_out(plug_sim):
+    sim = plug_sim
+    release = sim.releases["plug"]
+    twice = 2.0 * release.force_n
+    for force in ([twice, 0.0, 0.0], [0.0, twice, 0.0], [0.0, 0.0, twice]):
+        push(sim, force)
+        steps(sim, 0.2)
+        assert release.pull_n(sim.data) < release.force_n / 2, force
+        assert "connected(plug, socket)" in facts(sim), f"{force} N let the plug go"
+    push(sim, [0.0, 0.0, 0.0])
+    assert release.released_ns is None
