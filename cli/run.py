@@ -69,7 +69,7 @@ from common.topics import (
     robot_pattern,
 )
 
-__all__ = ["own_stack", "register", "run_episode", "show", "stack_settings"]
+__all__ = ["own_stack", "recording", "register", "run_episode", "show", "stack_settings"]
 
 DEFAULT_RUN_DIR = Path("runs/scenarios")
 INPUTS: tuple[Topic, ...] = (
@@ -92,6 +92,9 @@ INPUTS: tuple[Topic, ...] = (
     MONITOR_STATUS,
 )
 OUTPUTS: tuple[Topic, ...] = (EPISODE, PLAN_REQUEST, INJECTION, OPERATOR_ANSWER)
+CLOCKED = ("executor", "reactivity", "planner")
+"""The services a scenario's lockstep twin waits for each tick: the planner too, so sim time stands
+still while it plans and a seeded episode repeats whatever the machine's load."""
 STALL_S = 30.0
 """Wall seconds without an observed state (or in a phase that waits on one answer) before giving up."""
 PLANNING_S = 120.0
@@ -192,10 +195,15 @@ def _publish(publishers: dict[type, Publisher], messages: list[msgspec.Struct]) 
 
 
 def stack_settings(loaded: Loaded, *, mode: str, seed: int, recording: str) -> dict[str, list[str]]:
-    """The ``--set`` overrides per process that make a stack run this scenario."""
+    """The ``--set`` overrides per process that make a stack run this scenario (in lockstep)."""
     dirs = json.dumps([str(d) for d in loaded.library])
     return {
-        "twin": ["clock=lockstep", f"scene={loaded.scenario.scene}", f"seed={seed}"],
+        "twin": [
+            "clock=lockstep",
+            f"clocked={json.dumps(list(CLOCKED))}",
+            f"scene={loaded.scenario.scene}",
+            f"seed={seed}",
+        ],
         "executor": [f"mode={mode}"],
         "reactivity": ["builtin_library=false", f"library={dirs}"],
         "recorder": [f"file={recording}"],
@@ -243,12 +251,18 @@ def own_stack(run_dir: Path, robot: str, settings: dict[str, list[str]], *, quie
 
 
 @contextlib.contextmanager
-def _recording(bus: Bus, path: Path) -> Iterator[None]:
-    """Record the robot's traffic in-process (a running stack's recorder writes its own file)."""
+def recording(bus: Bus, path: Path) -> Iterator[None]:
+    """Record the robot's traffic in-process (a running stack's recorder writes its own file); the
+    subscription ends with the block, so the bus can go on (another episode, another recording)."""
     path.parent.mkdir(parents=True, exist_ok=True)
     with McapLog(path, metadata={"robot": bus.robot, "scenario": path.stem}) as log:
-        bus.subscribe_any(robot_pattern(bus.robot), lambda key, msg: log.write(key, msg, time.time_ns()))
-        yield
+        sub = bus.subscribe_any(
+            robot_pattern(bus.robot), lambda key, msg: log.write(key, msg, time.time_ns())
+        )
+        try:
+            yield
+        finally:
+            sub.undeclare()
 
 
 # -- the command ------------------------------------------------------------------------------------
@@ -319,7 +333,7 @@ def _run(
     timeout: float,
 ) -> RunResult:
     if router:
-        with Bus(bus_config(router), robot, "scenario") as bus, _recording(bus, log):
+        with Bus(bus_config(router), robot, "scenario") as bus, recording(bus, log):
             return run_episode(bus, loaded, mode=mode, seed=seed, wall_timeout_s=timeout, progress=not quiet)
     settings = stack_settings(loaded, mode=mode, seed=seed, recording=log.name)
     with (

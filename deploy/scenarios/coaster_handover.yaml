@@ -9,7 +9,7 @@ seed: 0
 mode: reactive
 perturbations:
   - name: coaster moved out of the right arm's reach
-    what: {type: MoveObject, object: coaster, delta: [-0.02, 0.37, 0.0], slide_s: 0.5}
+    what: {type: MoveObject, object: coaster, delta: [-0.02, 0.37, 0.0], slide_s: 0.1}
     when:
       after: {action: pick, step: close, event: started}
     vary:

@@ -18,6 +18,7 @@ import sys
 from pathlib import Path
 
 import msgspec
+import pytest
 
 from cli.options import bus_config
 from cli.run import own_stack, run_episode, stack_settings
@@ -78,18 +79,45 @@ def test_the_plug_scenario_runs_end_to_end_in_reactive_mode_and_succeeds_physica
     assert leftover.stdout == "", "the stack went down"
 
 
-def test_a_refused_scenario_file_exits_2_with_file_line_and_field_and_starts_nothing(tmp_path):
+@pytest.mark.parametrize(
+    ("shipped", "old", "new", "refusal"),
+    [
+        ("plug", "scene: plug", "scene: kitchen", "scene: unknown scene 'kitchen'; scenes: pour, coaster"),
+        (
+            "coaster",
+            "object: coaster, delta",
+            "object: mug, delta",
+            "perturbations[1].what.object: 'mug' is not a movable object of scene coaster",
+        ),
+        ("plug", "plug: plug", "plug: socket", "perturbations[0].what.plug: 'socket' is not a plug of"),
+        ("plug", "rts: [disconnect]", "rts: [unplug]", "expect.rts[0]: unknown RT 'unplug'; the library"),
+        (
+            "plug",
+            "type: SetReleaseForce",
+            "type: SetGravity",
+            "perturbations[0].what.type: 'SetGravity' is not a kind; expected one of: ObjectInHandOffset",
+        ),
+    ],
+    ids=["scene", "object", "plug", "rt", "perturbation"],
+)
+def test_a_refused_scenario_file_exits_2_with_file_line_and_field_and_starts_nothing(
+    tmp_path, shipped, old, new, refusal
+):
     bad = tmp_path / "bad.yaml"
-    bad.write_text(find("plug").read_text().replace("plug: plug", "plug: socket"))
+    text = find(shipped).read_text()
+    assert old in text
+    bad.write_text(text.replace(old, new, 1))
+    line = text[: text.index(old)].count("\n") + 1
     done = _rtamp("run", str(bad), "--run-dir", str(tmp_path / "run"), timeout=60)
     assert done.returncode == 2, done.stdout + done.stderr
-    assert f"{bad}:12: perturbations[0].what.plug: 'socket' is not a plug of scene plug" in done.stderr
-    assert not (tmp_path / "run").exists()
+    assert f"{bad}:{line}: {refusal}" in done.stderr
+    assert not (tmp_path / "run").exists(), "no run directory, so no stack and no recording"
 
 
 def test_the_stack_gets_the_scenarios_scene_seed_mode_rts_and_recording():
     settings = stack_settings(load(find("coaster")), mode="open_loop", seed=7, recording="r.mcap")
-    assert settings["twin"] == ["clock=lockstep", "scene=coaster", "seed=7"]
+    clocked = 'clocked=["executor", "reactivity", "planner"]'
+    assert settings["twin"] == ["clock=lockstep", clocked, "scene=coaster", "seed=7"]
     assert settings["executor"] == ["mode=open_loop"]
     assert settings["reactivity"] == ["builtin_library=false", f'library=["{BUILTIN_DIR}"]']
     assert settings["recorder"] == ["file=r.mcap"]
