@@ -272,8 +272,7 @@ class Episode:
             self.tracker.effect(self._releases.pop(plug), obs.header.stamp_ns, wall_ns)
 
     def _name(self, index: int) -> str:
-        p = self.scenario.perturbations[index]
-        return p.name or f"{index}:{type(p.what).__name__}"
+        return self.scenario.perturbations[index].label(index)
 
     # -- the stack as the scenario wants it --------------------------------------------------------
 

@@ -72,6 +72,10 @@ class Perturbation(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_fie
     name: str = ""
     vary: dict[str, Range] = {}
 
+    def label(self, index: int) -> str:
+        """How results name the scenario's ``index``-th perturbation: its ``name``, else index and kind."""
+        return self.name or f"{index}:{type(self.what).__name__}"
+
 
 class Success(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_fields=True):
     """All must hold: each ``outcome`` criterion on the twin's final Outcome (``fraction >= 0.9``,
