@@ -7,12 +7,12 @@ from collections.abc import Callable
 
 import pytest
 
+from cli.loop import Loop
 from common.messages import Plan, SetNoise, SetReleaseForce
 from services.executor.runner import Runner, RunnerConfig
 from services.reactivity.engine import Engine, EngineConfig
 from services.reactivity.library import BUILTIN_DIR, Library, load_library
 from services.twin.sim import Sim
-from tests.services.executor.loop import Loop
 from tests.services.planner.conftest import GOALS, H
 
 SCENES = list(GOALS)

@@ -4,8 +4,8 @@ not: that is the gap reactive execution closes."""
 
 from __future__ import annotations
 
+from cli.loop import Loop
 from common.messages import MoveObject, PlanRequest, Vec3
-from tests.services.executor.loop import Loop
 
 COASTER_SHIFT = Vec3(0.06, 0.0, 0.0)
 """The coaster moves 6 cm away from the robot: still in the right arm's reach, off the planned spot."""

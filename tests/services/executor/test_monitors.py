@@ -1,11 +1,13 @@
 """Explicit monitors: the plug's pull step starts and stops the disconnect RT's monitor, and ends early
-when it reports the plug free (``step.complete``), with the plug out."""
+when it reports the plug free (``step.complete``), with the plug out; a plug that does not come out
+runs the RT's timeout ladder while the pull runs, and in_hand leaves the seated plug alone."""
 
 from __future__ import annotations
 
 import pytest
 
-from common.messages import MonitorCommand, ReactionRequest
+from common.messages import MonitorCommand, ReactionRequest, StepEvent
+from common.messages.reactivity import ReactionEvent
 
 
 @pytest.mark.parametrize("release_force_n", [20.0, None, 45.0], ids=["weakest", "seed 0", "strongest"])
@@ -35,3 +37,22 @@ def test_the_pull_runs_the_disconnect_monitor_and_ends_early_when_the_plug_comes
     outcome = loop.outcome()
     assert outcome.success and outcome.measures["plug_disconnected"] == 1, outcome.measures
     assert outcome.measures["plug_travel_m"] < 0.05, "it stopped pulling soon after the plug came out"
+
+
+def test_a_stuck_plug_times_the_disconnect_monitor_out_during_the_pull_though_the_fingers_slip(
+    plan_for, make_loop
+):
+    plan = plan_for("plug")
+    pull = plan.actions[1].steps[0]
+    loop = make_loop("plug", mode="reactive", engine=True, release_force_n=200.0)
+    loop.start(plan)
+    assert loop.run_until(lambda: bool(loop.of(ReactionRequest)), 10.0)
+    started = next(e for e in loop.logged(StepEvent) if e.msg.step_id == pull.id and e.msg.event == "started")
+    (request,) = loop.logged(ReactionRequest)
+    assert (request.msg.policy, request.msg.step_id) == ("symb.replan", pull.id)
+    (timed_out,) = [e for e in loop.of(ReactionEvent) if e.kind == "timed_out"]
+    assert "disconnect" in timed_out.monitors[0] and "timed out after 1.500 s" in timed_out.detail
+    assert request.t_ns - started.t_ns < pull.duration_ns, "while the pull runs: the plan is there for it"
+    assert not [e for e in loop.of(ReactionEvent) if e.kind == "triggered"], "neither the slip nor in_hand"
+    slipped = loop.observed.facts
+    assert "connected(plug, socket)" in map(str, slipped) and "bound(plug, right)" not in map(str, slipped)

@@ -3,8 +3,8 @@ answer resumes the step where it stopped, skips the rest of the action, or abort
 
 from __future__ import annotations
 
+from cli.loop import Loop
 from common.messages import OperatorAnswer, OperatorRequest, ReactionRequest
-from tests.services.executor.loop import Loop
 from tests.services.executor.test_between_steps import run_until_started
 
 PAUSE_S = 1.0

@@ -6,6 +6,7 @@ from __future__ import annotations
 import msgspec
 import numpy as np
 
+from cli.loop import Loop
 from common.messages import (
     JointTrajectorySegment,
     OperatorAnswer,
@@ -17,7 +18,6 @@ from common.messages import (
     SetEStop,
 )
 from common.messages.reactivity import ReactionEvent
-from tests.services.executor.loop import Loop
 from tests.services.executor.test_between_steps import run_until_started
 from tests.services.executor.test_updates import MAX_STEP_RAD, per_period_changes, replanned_carry
 

@@ -16,6 +16,7 @@ import msgspec
 import numpy as np
 import pytest
 
+from cli.loop import Loop
 from common.messages import (
     MoveObject,
     ObservedState,
@@ -29,7 +30,6 @@ from common.messages import (
 )
 from common.robot.transforms import pose_to_arrays
 from services.planner.timing import time_parameterise
-from tests.services.executor.loop import Loop
 from tests.services.executor.test_between_steps import run_until_started
 from tests.services.planner.conftest import GOALS, H
 

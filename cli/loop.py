@@ -1,13 +1,15 @@
-"""The executor in a closed loop in one process: twin Sim, Runner, and optionally the reactivity Engine
-and the planner, connected the way the bus connects them in lockstep.
+"""The services connected in one process: the twin's Sim, the executor's Runner, and optionally the
+reactivity Engine and the planner, wired the way the bus wires them in lockstep.
 
-Each control period (10 ms of sim time) the Sim is observed; the Runner handles the observed state first
-(its commands reach the Sim at once, its expected state the Engine), then the Engine; then whatever was
-due (planner answers, a test's own messages) is delivered, every message produced is routed on until
-none is left, and the physics runs to the next period. What the planner computes is computed from the
-state at the request and arrives ``planner_delay_s`` of sim time later, as if the planner were busy
-that long while the twin ran on. Every message is logged with its sim time, the arm commands the Sim
-follows are recorded at every physics step, and the largest observed joint speed at every period.
+What runs an episode without a bus: the executor's tests drive it, and the detector's data collector
+(cli/detector/collect/) runs its random executions in it. Each control period (10 ms of sim time)
+the Sim is observed; the Runner handles the observed state first (its commands reach the Sim at once,
+its expected state the Engine), then the Engine; then whatever was due (planner answers, a caller's own
+messages) is delivered, every message produced is routed on until none is left, and the physics runs to
+the next period. What the planner computes is computed from the state at the request and arrives
+``planner_delay_s`` of sim time later, as if the planner were busy that long while the twin ran on.
+Every message is logged with its sim time, the arm commands the Sim follows are recorded at every
+physics step, and the largest observed joint speed at every period.
 """
 
 from __future__ import annotations
@@ -51,6 +53,8 @@ from services.planner.policies import POLICY_NAMES, Policies
 from services.planner.service import failure_of
 from services.reactivity.engine import Engine
 from services.twin.sim import Sim
+
+__all__ = ["PERIOD_NS", "ROBOT", "Logged", "Loop"]
 
 ROBOT = "sim"
 PERIOD_NS = 10_000_000
