@@ -7,7 +7,7 @@ from __future__ import annotations
 
 import typer
 
-from cli import bench, campaign, demo, introspect, plan, recording, rt, run, stack, teleop, twin
+from cli import bench, campaign, demo, detector, introspect, plan, recording, rt, run, stack, teleop, twin
 
 __all__ = ["app", "main"]
 
@@ -18,7 +18,7 @@ app = typer.Typer(
     add_completion=False,
 )
 
-for module in (stack, introspect, recording, bench, demo, twin, rt, plan, teleop, run, campaign):
+for module in (stack, introspect, recording, bench, demo, twin, rt, plan, teleop, run, campaign, detector):
     module.register(app)
 
 
