@@ -12,6 +12,7 @@ instance is not safe to share between threads; build one per thread.
 
 from __future__ import annotations
 
+import math
 import tempfile
 from collections.abc import Mapping, Sequence
 from pathlib import Path
@@ -32,6 +33,9 @@ _MAX_ITERATIONS = 150
 _DAMPING = 1e-4
 _ROTATION_WEIGHT_M = 0.2  # metres per radian: how much one radian of error counts against one metre
 _MAX_STEP_RAD = 0.4
+_WEIGHTS = np.array([1.0, 1.0, 1.0, _ROTATION_WEIGHT_M, _ROTATION_WEIGHT_M, _ROTATION_WEIGHT_M])
+"""Rows of the error and the Jacobian, weighted: position in metres, rotation as metres."""
+_DAMPINGS = {rows: _DAMPING * np.eye(rows) for rows in (3, 6)}
 
 
 class IkResult(NamedTuple):
@@ -87,11 +91,16 @@ class Kinematics:
 
     def fk(self, arm: str, q: Sequence[float]) -> Pose:
         """World pose of the arm's ``ee_site`` for its joint values ``q`` (rad, q order)."""
+        return matrix_to_pose(self.fk_matrix(arm, q))
+
+    def fk_matrix(self, arm: str, q: Sequence[float]) -> np.ndarray:
+        """:meth:`fk` as a 4x4 world transform: for loops that compose transforms and solve IK on them,
+        where building a :class:`Pose` per point costs more than the kinematics."""
         info = self._arm(arm)
         full = self._home.copy()
         full[info.q_index] = self._arm_q(arm, q)
         pin.framesForwardKinematics(self.model, self.data, full)
-        return self._to_world(self.data.oMf[info.frame])
+        return (self._base * self.data.oMf[info.frame]).homogeneous
 
     def body_pose(self, body: str, q_full: Mapping[str, float]) -> Pose:
         """World pose of ``body``'s frame for the joint values ``q_full`` (missing joints: ``home_q``)."""
@@ -104,7 +113,7 @@ class Kinematics:
     def solve_ik(
         self,
         arm: str,
-        target: Pose,
+        target: Pose | np.ndarray,
         seed: Sequence[float] | None = None,
         *,
         position_tol: float = 5e-4,
@@ -118,16 +127,18 @@ class Kinematics:
         Damped least squares from ``seed`` (default: ``home_q``), then from up to
         ``restarts`` random configurations within limits; the first attempt within
         tolerance wins, else the closest is returned with ``success=False``. With
-        ``orientation=False`` only the position is matched.
+        ``orientation=False`` only the position is matched. ``target`` may also be
+        the 4x4 world transform (as :meth:`fk_matrix` gives).
         """
         info = self._arm(arm)
-        goal = self._base.actInv(pin.SE3(pose_to_matrix(target)))
-        rng = np.random.default_rng(rng_seed)
+        goal = self._base.actInv(pin.SE3(_transform(target)))
         start = info.home if seed is None else self._arm_q(arm, seed)
         tolerances = (position_tol, orientation_tol if orientation else np.inf)
-        best, used = None, 0
+        best, used, rng = None, 0, None
         for attempt in range(restarts + 1):
             if attempt:
+                if rng is None:
+                    rng = np.random.default_rng(rng_seed)
                 start = rng.uniform(info.lower, info.upper)
             result = self._descend(info, goal, start, tolerances, orientation)
             used += result.iterations
@@ -145,42 +156,45 @@ class Kinematics:
         tolerances: tuple[float, float],
         orientation: bool,
     ) -> IkResult:
-        """One damped-least-squares descent from ``start``, clamped to joint limits."""
-        full = self._home.copy()
-        q = np.clip(start, info.lower, info.upper)
-        rows = slice(0, 6 if orientation else 3)
+        """One damped-least-squares descent from ``start``, clamped to joint limits.
+
+        Written for the warm-started solve (a path's next point: one step, two error evaluations),
+        where numpy's per-call overhead, not the maths, is the cost: the goal's parts are read once,
+        the limits applied with two ufuncs."""
+        full, lower, upper = self._home.copy(), info.lower, info.upper
+        q = np.minimum(np.maximum(start, lower), upper)
+        rows = 6 if orientation else 3
+        weights, damping = _WEIGHTS[:rows], _DAMPINGS[rows]
+        position, rotation = goal.translation, goal.rotation
         for iteration in range(_MAX_ITERATIONS + 1):
             full[info.q_index] = q
-            error = self._frame_error(info.frame, full, goal)
-            position_error, rotation_error = np.linalg.norm(error[:3]), np.linalg.norm(error[3:])
+            error = self._frame_error(info.frame, full, position, rotation)
+            position_error = math.sqrt(error[:3] @ error[:3])
+            rotation_error = math.sqrt(error[3:] @ error[3:])
             if position_error <= tolerances[0] and rotation_error <= tolerances[1]:
                 break
             if iteration == _MAX_ITERATIONS:
                 break
-            jacobian = pin.getFrameJacobian(
+            frame_jacobian = pin.getFrameJacobian(
                 self.model, self.data, info.frame, pin.ReferenceFrame.LOCAL_WORLD_ALIGNED
-            )[rows][:, info.v_index]
-            jacobian[3:] *= _ROTATION_WEIGHT_M
-            weighted = error[rows].copy()
-            weighted[3:] *= _ROTATION_WEIGHT_M
-            step = jacobian.T @ np.linalg.solve(
-                jacobian @ jacobian.T + _DAMPING * np.eye(len(weighted)), weighted
             )
+            jacobian = frame_jacobian[:rows, info.v_index] * weights[:, None]
+            step = jacobian.T @ np.linalg.solve(jacobian @ jacobian.T + damping, error[:rows] * weights)
             step *= min(1.0, _MAX_STEP_RAD / max(np.abs(step).max(), 1e-12))
-            q = np.clip(q + step, info.lower, info.upper)
+            q = np.minimum(np.maximum(q + step, lower), upper)
         success = position_error <= tolerances[0] and rotation_error <= tolerances[1]
-        return IkResult(
-            tuple(float(v) for v in q), bool(success), float(position_error), float(rotation_error), iteration
-        )
+        return IkResult(tuple(q.tolist()), success, position_error, rotation_error, iteration)
 
-    def _frame_error(self, frame: int, full: np.ndarray, goal: pin.SE3) -> np.ndarray:
+    def _frame_error(
+        self, frame: int, full: np.ndarray, position: np.ndarray, rotation: np.ndarray
+    ) -> np.ndarray:
         """``[goal - position, log(goal_R * R^T)]`` (6,), robot frame; leaves Jacobians ready in ``data``."""
         pin.computeJointJacobians(self.model, self.data, full)
-        pin.updateFramePlacement(self.model, self.data, frame)
-        placement = self.data.oMf[frame]
-        return np.concatenate(
-            [goal.translation - placement.translation, pin.log3(goal.rotation @ placement.rotation.T)]
-        )
+        placement = pin.updateFramePlacement(self.model, self.data, frame)
+        error = np.empty(6)
+        error[:3] = position - placement.translation
+        error[3:] = pin.log3(rotation @ placement.rotation.T)
+        return error
 
     def _locate(self, joints: Sequence[str], site: str) -> _Arm:
         """Indices, limits and home values of an arm's joints, and its site's frame id."""
@@ -206,12 +220,22 @@ class Kinematics:
         """``q`` as an array, checked to hold one finite value per joint of ``arm``."""
         values = np.asarray(q, dtype=float)
         count = len(self._arms[arm].q_index)
-        if values.shape != (count,) or not np.all(np.isfinite(values)):
+        if values.shape != (count,) or not np.isfinite(values).all():
             raise ConfigError(f"arm {arm!r} needs {count} finite joint values, got {np.asarray(q).tolist()}")
         return values
 
     def _to_world(self, placement: pin.SE3) -> Pose:
         return matrix_to_pose((self._base * placement).homogeneous)
+
+
+def _transform(target: Pose | np.ndarray) -> np.ndarray:
+    """A target as a 4x4 world transform, checked."""
+    if isinstance(target, Pose):
+        return pose_to_matrix(target)
+    matrix = np.asarray(target, dtype=float)
+    if matrix.shape != (4, 4) or not np.isfinite(matrix).all():
+        raise ConfigError(f"an IK target is a Pose or a finite 4x4 transform, got {np.asarray(target)!r}")
+    return matrix
 
 
 def _cost(result: IkResult, orientation: bool) -> float:

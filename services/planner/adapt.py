@@ -30,7 +30,6 @@ from __future__ import annotations
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from functools import cached_property
-from itertools import pairwise
 
 import msgspec
 import numpy as np
@@ -46,6 +45,8 @@ from common.robot.transforms import (
     quat_angle,
     quat_conjugate,
     quat_mul,
+    quat_normalise,
+    quat_to_matrix,
     slerp,
 )
 from services.planner.errors import (
@@ -77,7 +78,11 @@ class Correction:
     right: Pose = IDENTITY
 
     def apply(self, hand: Pose) -> Pose:
-        return matrix_to_pose(self._left @ pose_to_matrix(hand) @ self._right)
+        return matrix_to_pose(self.transform(pose_to_matrix(hand)))
+
+    def transform(self, hand: np.ndarray) -> np.ndarray:
+        """:meth:`apply` on a 4x4 transform (the resampled path's IK targets stay matrices)."""
+        return self._left @ hand @ self._right
 
     @cached_property
     def _left(self) -> np.ndarray:
@@ -87,11 +92,11 @@ class Correction:
     def _right(self) -> np.ndarray:
         return pose_to_matrix(self.right)
 
-    def towards(self, other: Correction, s: float) -> Correction:
-        """The correction ``s`` of the way (0..1) from this one to ``other``."""
-        return Correction(_between(self.left, other.left, s), _between(self.right, other.right, s))
+    def towards(self, other: Correction, s: float, hand: np.ndarray) -> np.ndarray:
+        """``hand`` (4x4) under the correction ``s`` of the way (0..1) from this one to ``other``."""
+        return _between(self.left, other.left, s) @ hand @ _between(self.right, other.right, s)
 
-    @property
+    @cached_property
     def is_identity(self) -> bool:
         return _is_identity(self.left) and _is_identity(self.right)
 
@@ -245,9 +250,9 @@ class _Walk:
         carried = path[0] - np.asarray(trajectory.points[0].positions)
         previous = np.asarray(trajectory.points[0].positions)
         for k, q in enumerate(samples, 1):
-            correction = target if same else self.now.towards(target, k / len(samples))
-            pose = correction.apply(self.kin.fk(self.arm, q))
-            result = self.kin.solve_ik(self.arm, pose, q + carried, restarts=0)
+            hand = self.kin.fk_matrix(self.arm, q)
+            hand = target.transform(hand) if same else self.now.towards(target, k / len(samples), hand)
+            result = self.kin.solve_ik(self.arm, hand, q + carried, restarts=0)
             solved = np.asarray(result.q)
             jump = float(np.abs(solved - path[-1] - (q - previous)).max())
             if not result.success or jump > MAX_IK_JUMP_RAD:
@@ -302,9 +307,13 @@ def _expected(triggers: Sequence[Trigger], name: str, observed: Pose) -> Pose:
     return pose_from_arrays(p - dp, quat_mul(quat_conjugate(dq), q))
 
 
-def _between(a: Pose, b: Pose, s: float) -> Pose:
+def _between(a: Pose, b: Pose, s: float) -> np.ndarray:
+    """The transform ``s`` of the way from ``a`` to ``b`` (position lerp, orientation slerp), 4x4."""
     (pa, qa), (pb, qb) = pose_to_arrays(a), pose_to_arrays(b)
-    return pose_from_arrays(pa + s * (pb - pa), slerp(qa, qb, s))
+    matrix = np.eye(4)
+    matrix[:3, :3] = quat_to_matrix(quat_normalise(slerp(qa, qb, s)))
+    matrix[:3, 3] = pa + s * (pb - pa)
+    return matrix
 
 
 def _is_identity(pose: Pose, metres: float = 1e-9, radians: float = 1e-9) -> bool:
@@ -316,11 +325,13 @@ def _close(a: Pose, b: Pose, metres: float = 1e-3, radians: float = 1e-2) -> boo
     return float(np.linalg.norm(pa - pb)) <= metres and quat_angle(qa, qb) <= radians
 
 
-def _resampled(points: Sequence) -> list[np.ndarray]:
-    """The planned trajectory's waypoints after the first, with points between them every ADAPT_STEP_RAD."""
+def _resampled(points: Sequence) -> np.ndarray:
+    """The planned trajectory's waypoints after the first, with points between them every ADAPT_STEP_RAD
+    (rows; the fractions of each segment as ``np.linspace`` gives them, built for all segments at once)."""
     positions = np.array([p.positions for p in points])
-    samples = []
-    for a, b in pairwise(positions):
-        count = max(1, int(np.ceil(np.abs(b - a).max() / ADAPT_STEP_RAD)))
-        samples += [a + s * (b - a) for s in np.linspace(0.0, 1.0, count + 1)[1:]]
-    return samples
+    delta = np.diff(positions, axis=0)
+    counts = np.maximum(1, np.ceil(np.abs(delta).max(axis=1) / ADAPT_STEP_RAD).astype(int))
+    segment = np.repeat(np.arange(len(delta)), counts)
+    k = np.arange(1, counts.sum() + 1) - np.repeat(np.cumsum(counts) - counts, counts)
+    fraction = np.where(k == counts[segment], 1.0, k * (1.0 / counts[segment]))
+    return positions[segment] + fraction[:, None] * delta[segment]

@@ -202,17 +202,18 @@ class ArmMotion:
 
     def check_path(self, q_base: np.ndarray, waypoints: np.ndarray) -> None:
         """Raise :class:`PathInCollisionError` unless every ``step_rad`` along ``waypoints`` is free."""
-        q = np.array(q_base, dtype=float)
-        for k in range(len(waypoints)):
-            for arm_q in self._between(waypoints, k):
-                q[self._index] = arm_q
-                if self.scene.in_collision(q):
-                    contacts = self.scene.collisions(q)
-                    raise PathInCollisionError(
-                        f"{self.arm} arm: path collides before waypoint {k}: {self.scene.describe(q)}",
-                        contacts,
-                        k,
-                    )
+        segments = [self._between(waypoints, k) for k in range(len(waypoints))]
+        samples = np.concatenate(segments)
+        hit = self.scene.first_collision(q_base, self._index, samples)
+        if hit is None:
+            return
+        k = int(np.searchsorted(np.cumsum([len(s) for s in segments]), hit, side="right"))
+        q = self.full(q_base, samples[hit])
+        raise PathInCollisionError(
+            f"{self.arm} arm: path collides before waypoint {k}: {self.scene.describe(q)}",
+            self.scene.collisions(q),
+            k,
+        )
 
     def _between(self, waypoints: np.ndarray, k: int) -> np.ndarray:
         """Samples on the segment ending at waypoint ``k``, that waypoint included (just it for k=0)."""

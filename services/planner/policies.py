@@ -55,8 +55,6 @@ __all__ = ["POLICY_NAMES", "NotApplicableError", "Policies"]
 
 POLICY_NAMES = ("geom.adapt", "geom.replan", "symb.replan")
 """The policies the planner answers; the executor handles the others."""
-ADAPT_STEP_RAD = 0.05
-"""The planned path is resampled this finely (largest joint change) before it is shifted."""
 
 
 class Policies:

@@ -8,7 +8,8 @@ a Hermite cubic's velocity is a quadratic and its acceleration a line, so both
 maxima are exact (:func:`segment_extremes`).
 
 Two schemes, and the faster result is kept (both end within the limits on
-the curve):
+the curve; the harmonic one gives up as soon as it is slower than the profiled
+result, which on a smooth path is after a round or two of its dozen):
 
 - *harmonic* (iterative, like MoveIt's parabolic time parameterisation): each
   segment starts as short as the velocity limit allows; the velocity at an
@@ -32,6 +33,7 @@ the curve):
 
 from __future__ import annotations
 
+import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 from typing import NamedTuple
@@ -95,8 +97,9 @@ def time_parameterise(
             list(joint_names), [TrajectoryPoint(0, path[0].tolist(), [0.0] * len(path[0]))]
         )
     vmax, amax = _SAFETY * np.asarray(limits.velocity), _SAFETY * np.asarray(limits.acceleration)
-    timed = [scheme(path, vmax, amax) for scheme in (_harmonic, _profiled)]
-    found = [t for t in timed if t is not None]
+    profiled = _profiled(path, vmax, amax)
+    harmonic = _harmonic(path, vmax, amax, np.inf if profiled is None else profiled[2].sum())
+    found = [t for t in (harmonic, profiled) if t is not None]
     if not found:
         raise TimingError(
             f"time parameterisation did not converge in {_MAX_ROUNDS} rounds ({len(path)} points)"
@@ -109,10 +112,14 @@ Timed = tuple[np.ndarray, np.ndarray, np.ndarray]
 """Waypoints ``(n, j)``, their velocities ``(n, j)`` and the segment durations ``(n-1,)`` (s)."""
 
 
-def _harmonic(path: np.ndarray, vmax: np.ndarray, amax: np.ndarray) -> Timed | None:
+def _harmonic(path: np.ndarray, vmax: np.ndarray, amax: np.ndarray, longest_s: float) -> Timed | None:
+    """The harmonic scheme; None once it takes longer than ``longest_s`` (the profiled result, which
+    then wins: segments only ever stretch, so that is final) or when it does not converge."""
     delta = np.diff(path, axis=0)
     durations = np.max(np.abs(delta) / vmax, axis=1)
     for _ in range(_MAX_ROUNDS):
+        if durations.sum() > longest_s:
+            return None
         velocities = _waypoint_velocities(delta, durations)
         stretch = _stretch(path, velocities, durations, vmax, amax)
         if np.all(stretch <= 1.0):
@@ -159,12 +166,12 @@ def _tangents(direction: np.ndarray) -> np.ndarray:
 
 def _passes(cap: np.ndarray, accel: np.ndarray, length: np.ndarray) -> np.ndarray:
     """The fastest path speed at each waypoint within ``cap`` that constant accelerations reach."""
-    speed = cap.copy()
-    for k in range(len(length)):
-        speed[k + 1] = min(speed[k + 1], np.sqrt(speed[k] ** 2 + 2.0 * accel[k] * length[k]))
-    for k in range(len(length) - 1, -1, -1):
-        speed[k] = min(speed[k], np.sqrt(speed[k + 1] ** 2 + 2.0 * accel[k] * length[k]))
-    return speed
+    speed, reach = cap.tolist(), (2.0 * accel * length).tolist()  # Python floats: a loop of scalars
+    for k in range(len(reach)):
+        speed[k + 1] = min(speed[k + 1], math.sqrt(speed[k] ** 2 + reach[k]))
+    for k in range(len(reach) - 1, -1, -1):
+        speed[k] = min(speed[k], math.sqrt(speed[k + 1] ** 2 + reach[k]))
+    return np.array(speed)
 
 
 def _stretch(
@@ -201,17 +208,19 @@ def segment_extremes(
     positions: np.ndarray, velocities: np.ndarray, durations: np.ndarray
 ) -> tuple[np.ndarray, np.ndarray]:
     """Peak |velocity| and |acceleration| ``(n-1, j)`` of each cubic Hermite segment, exactly."""
-    p0, p1, v0, v1 = positions[:-1], positions[1:], velocities[:-1], velocities[1:]
+    six_delta, v0, v1 = 6 * (positions[1:] - positions[:-1]), velocities[:-1], velocities[1:]
+    speed = np.abs(velocities)
     t = durations[:, None]
     # d/ds of the cubic in s = tau / T: a s^2 + b s + c; the velocity is that over T.
-    a = 6 * (p0 - p1) + 3 * t * (v0 + v1)
-    b = 6 * (p1 - p0) - t * (4 * v0 + 2 * v1)
-    with np.errstate(divide="ignore", invalid="ignore"):
-        vertex = np.clip(np.where(np.abs(a) > 1e-12, -b / (2 * a), 0.0), 0.0, 1.0)
-    inner = (a * vertex**2 + b * vertex) / t + v0
-    peak_v = np.maximum.reduce([np.abs(v0), np.abs(v1), np.abs(inner)])
-    start_a, end_a = b / t**2, (2 * a + b) / t**2
-    return peak_v, np.maximum(np.abs(start_a), np.abs(end_a))
+    a = 3 * t * (v0 + v1) - six_delta
+    b = six_delta - t * (4 * v0 + 2 * v1)
+    vertex = np.zeros_like(a)
+    np.divide(-b, 2 * a, out=vertex, where=np.abs(a) > 1e-12)
+    np.clip(vertex, 0.0, 1.0, out=vertex)
+    inner = (a * (vertex * vertex) + b * vertex) / t + v0
+    peak_v = np.maximum(np.maximum(speed[:-1], speed[1:]), np.abs(inner))
+    t2 = t * t
+    return peak_v, np.maximum(np.abs(b / t2), np.abs((2 * a + b) / t2))
 
 
 def _trajectory(
@@ -298,8 +307,8 @@ def _collision(
     model = scene.model
     index = [model.idx_qs[model.getJointId(name)] for name in trajectory.joint_names]
     q = scene.q_full() if q_base is None else np.array(q_base, dtype=float)
-    for sample in samples:
-        q[index] = sample
-        if scene.in_collision(q):
-            return scene.collisions(q)[0]
-    return None
+    hit = scene.first_collision(q, index, samples)
+    if hit is None:
+        return None
+    q[index] = samples[hit]
+    return scene.collisions(q)[0]

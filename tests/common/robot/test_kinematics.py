@@ -10,7 +10,13 @@ from common.errors import ConfigError
 from common.messages import Pose
 from common.robot import RobotDescription, compile_spec
 from common.robot.kinematics import Kinematics
-from common.robot.transforms import matrix_to_quat, pose_from_arrays, pose_to_arrays, quat_angle
+from common.robot.transforms import (
+    matrix_to_quat,
+    pose_from_arrays,
+    pose_to_arrays,
+    pose_to_matrix,
+    quat_angle,
+)
 
 FK_SAMPLES = 100
 IK_SAMPLES = 60
@@ -144,6 +150,30 @@ def test_ik_from_the_solution_as_seed_needs_no_iterations(kinematics: Kinematics
     again = kinematics.solve_ik(side, kinematics.fk(side, first.q), seed=first.q)
     assert again.success and again.iterations == 0
     assert again.q == first.q
+
+
+def test_ik_takes_the_4x4_world_transform_fk_matrix_gives(kinematics: Kinematics) -> None:
+    rng = np.random.default_rng(11)
+    for side in ("left", "right"):
+        limits = np.array(kinematics.joint_limits(side))
+        q = rng.uniform(limits[:, 0], limits[:, 1])
+        matrix = kinematics.fk_matrix(side, q)
+        np.testing.assert_allclose(matrix, pose_to_matrix(kinematics.fk(side, q)), atol=1e-12)
+        moved = matrix.copy()
+        moved[:3, 3] += [0.01, -0.01, 0.005]
+        result = kinematics.solve_ik(side, moved, q)
+        reached = kinematics.fk(side, result.q)
+        position_error, rotation_error = _errors(reached, moved[:3, 3], matrix_to_quat(moved[:3, :3]))
+        assert result.success and position_error <= 5e-4 and rotation_error <= 5e-3
+
+
+def test_raises_if_a_transform_target_is_not_a_finite_4x4(kinematics: Kinematics) -> None:
+    with pytest.raises(ConfigError, match="a Pose or a finite 4x4 transform"):
+        kinematics.solve_ik("left", np.eye(3))
+    broken = np.eye(4)
+    broken[0, 3] = np.inf
+    with pytest.raises(ConfigError, match="a Pose or a finite 4x4 transform"):
+        kinematics.solve_ik("left", broken)
 
 
 def test_raises_if_arm_is_unknown(kinematics: Kinematics) -> None:

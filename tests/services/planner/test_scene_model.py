@@ -6,6 +6,7 @@ import time
 
 import msgspec
 import numpy as np
+import pinocchio as pin
 import pytest
 
 from common.messages import Header, Pose, Vec3, WorldDescription
@@ -164,3 +165,54 @@ def test_an_object_without_a_collision_shape_is_refused_naming_it(scene_start, k
     odd = msgspec.structs.replace(world.objects[0], shape="torus", size=[0.1])
     with pytest.raises(MalformedObjectError, match="shape 'torus' has no collision primitive"):
         SceneModel(kinematics, msgspec.structs.replace(world, objects=[odd, *world.objects[1:]]))
+
+
+def random_q(model: SceneModel, rng: np.random.Generator) -> np.ndarray:
+    """Both arms at random joint values within their limits."""
+    joints = {}
+    for side, arm in model.kin.description.arms.items():
+        lower, upper = np.array(model.kin.joint_limits(side)).T
+        joints |= dict(zip(arm.joints, rng.uniform(lower, upper), strict=True))
+    return model.q_full(joints)
+
+
+def test_where_only_the_hulls_touch_the_meshes_decide(scene_start, kinematics):
+    """The quick check (convex hulls first) gives the meshes' verdict at random configurations, the
+    bottle in the right hand, also where the hulls touch and the meshes do not."""
+    world = world_of(scene_start, "coaster")
+    model = SceneModel(kinematics, world)
+    model.attach("bottle", "right", hand_q(model, position(world, "bottle")))
+    _, hulls = model._synced()
+    rng = np.random.default_rng(7)
+    free = colliding = only_hulls = 0
+    for k in range(3000):
+        q = random_q(model, rng)
+        touching = pin.computeCollisions(model.model, model.data, hulls, q, True)
+        if touching or k % 10 == 0:
+            exact = bool(model.collisions(q))
+            assert model.in_collision(q) == exact, model.describe(q)
+            assert touching or not exact, "a hull contains its mesh"
+            free, colliding = free + (not exact), colliding + exact
+            only_hulls += touching and not exact
+        if only_hulls and free > 20 and colliding > 20:
+            break
+    assert only_hulls, "no configuration of the sample had hulls touching and meshes apart"
+
+
+def test_a_path_names_its_first_colliding_sample_and_leaves_every_pair_checked_after(scene_start, kinematics):
+    model = SceneModel(kinematics, world_of(scene_start, "coaster"))
+    above, into = (hand_q(model, (0.35, -0.35, TABLE_TOP_Z + dz), orientation=False) for dz in (0.15, -0.02))
+    right = model.kin.description.arm("right").joints
+    columns = [model.model.idx_qs[model.model.getJointId(j)] for j in right]
+    samples = above[columns] + np.linspace(0.0, 1.0, 40)[:, None] * (into[columns] - above[columns])
+    left_in_table = hand_q(model, (0.35, 0.35, TABLE_TOP_Z - 0.02), "left", orientation=False)
+    first = model.first_collision(above, columns, samples)
+    assert model.in_collision(left_in_table), "pairs the right arm's path does not move count again after it"
+    singly = []
+    for sample in samples:
+        q = above.copy()
+        q[columns] = sample
+        singly.append(model.in_collision(q))
+    assert first == singly.index(True) > 0
+    assert model.first_collision(above, columns, samples[:first]) is None
+    assert model.in_collision(left_in_table)
