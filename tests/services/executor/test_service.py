@@ -285,7 +285,8 @@ def test_teleop_error_pauses_the_run_and_rtamp_teleop_resume_continues_it(module
         s.traffic.step_started("a0.reach")
         inject(s, SetEStop(pressed=True))
         request = s.traffic.wait(lambda: s.traffic.requests and s.traffic.requests[0], what="a request")
-        assert request.plan_id == plan_id and request.step_id == "a0.reach", request
+        # The twin runs on while the test's injection travels: the press lands in the reach or the close.
+        assert request.plan_id == plan_id and request.step_id in ("a0.reach", "a0.close"), request
         assert "paused" in health(s).reason
         inject(s, SetEStop(pressed=False))
         wrong = rtamp("teleop", "resume", "--router", s.router, "--request", "nobody")
