@@ -4,9 +4,12 @@ This is how the prior work the RT paper compares with reacts: nothing is
 watched while an action runs; before the next one starts, its preconditions and
 what its first step assumes are compared with what is observed, and a mismatch
 asks for a new plan. A precondition is checked only when the twin reports its
-predicate at all (``on``, ``bound``, ``connected``, ``estop``: a fact absent
-from those is false); purely symbolic ones (``free``, ``reachable``) are not
-observable and are taken as planned.
+predicate at all (``on``, ``bound``, ``connected``: a fact absent from those is
+false); purely symbolic ones (``free``, ``reachable``) are not observable and
+are taken as planned. ``not estop`` is not checked either: the e-stop is the
+robot's interlock, which holds the arms by itself until it is released, and a
+plan asked for while it is pressed could not start any sooner (the planner
+plans nothing under a pressed e-stop), so the action waits behind it.
 """
 
 from __future__ import annotations
@@ -20,7 +23,10 @@ from common.messages import Action, ObservedState, Pose
 from common.robot.transforms import compose, inverse, pose_to_arrays, quat_angle
 from services.executor.expected import hand_of
 
-__all__ = ["Tolerances", "mismatch"]
+__all__ = ["INTERLOCKS", "Tolerances", "mismatch"]
+
+INTERLOCKS = frozenset({"estop"})
+"""Predicates of safety interlocks: they hold the robot themselves, so no replan is asked for them."""
 
 
 class Tolerances(NamedTuple):
@@ -48,6 +54,8 @@ def mismatch(
 def _preconditions(action: Action, observed: ObservedState, reported: Collection[str]) -> str:
     now = {(f.predicate, tuple(f.args)) for f in observed.facts if f.value}
     for fact in action.preconditions:
+        if fact.predicate in INTERLOCKS:
+            continue
         if fact.predicate in reported and ((fact.predicate, tuple(fact.args)) in now) != fact.value:
             return f"precondition {fact} of {action.id} ({action.name}) does not hold in the observed state"
     return ""

@@ -5,7 +5,7 @@ not: that is the gap reactive execution closes."""
 from __future__ import annotations
 
 from cli.loop import Loop
-from common.messages import MoveObject, PlanRequest, Vec3
+from common.messages import MoveObject, PlanRequest, SetEStop, Vec3
 
 COASTER_SHIFT = Vec3(0.06, 0.0, 0.0)
 """The coaster moves 6 cm away from the robot: still in the right arm's reach, off the planned spot."""
@@ -52,3 +52,20 @@ def test_a_coaster_moved_while_the_place_runs_goes_unseen_and_the_bottle_misses_
     assert not loop.step_events("failed") and not loop.of(PlanRequest)
     outcome = loop.outcome()
     assert not outcome.success and outcome.measures["bottle_coaster_distance_m"] > 0.045, outcome.measures
+
+
+def test_an_estop_pressed_across_an_action_boundary_is_waited_out_not_replanned(plan_for, make_loop):
+    """The planner plans nothing under a pressed e-stop: asking it would fail the task."""
+    plan = plan_for("coaster")
+    loop = make_loop("coaster", mode="between_steps")
+    loop.start(plan)
+    run_until_started(loop, "a0.lift")
+    loop.inject(SetEStop(True))
+    assert loop.run_until(lambda: any(e.step_id == "a0.lift" for e in loop.step_events("finished")), 10.0)
+    loop.run_for(1.0)
+    loop.inject(SetEStop(False))
+    assert loop.run_until(lambda: loop.ended(plan.plan_id) is not None, 30.0)
+    assert loop.ended(plan.plan_id).event == "finished"
+    assert not loop.step_events("failed") and not loop.of(PlanRequest)
+    loop.run_for(0.5)
+    assert loop.outcome().success
