@@ -205,6 +205,7 @@ def stack_settings(loaded: Loaded, *, mode: str, seed: int, recording: str) -> d
             f"seed={seed}",
         ],
         "executor": [f"mode={mode}"],
+        "planner": ["clocked=true"],
         "reactivity": ["builtin_library=false", f"library={dirs}"],
         "recorder": [f"file={recording}"],
     }

@@ -42,8 +42,9 @@ def _in_wire_order(on_sample: Callable[[zenoh.Sample], None]) -> zenoh.handlers.
     zenoh-python's default hands each subscription its own thread, so samples of two topics sent one
     after the other could reach their callbacks in either order. Lockstep and replay depend on that
     order (a plan update published before a tick-ack must reach the executor before the tick it
-    released), so every subscription is delivered in the order its link received it. Callbacks must
-    therefore be quick: the services' callbacks decode and queue.
+    released), so typed subscriptions are delivered in the order their link received them. Their
+    callbacks must therefore be quick (the services' decode and queue); subscriptions to every key
+    (recorder, echo), whose callbacks write files or print, keep a thread of their own.
     """
     return zenoh.handlers.Callback(on_sample, indirect=False)
 
@@ -99,8 +100,10 @@ def schema_of(sample: zenoh.Sample) -> str | None:
 class BusStats:
     """Counters a service exposes in its health: samples received, bad payloads, failing callbacks.
 
-    ``received`` is counted per subscription by the one zenoh thread that serves
-    it, so the hot path takes no lock; errors are rare and counted per key.
+    ``received`` is counted per subscription by the thread that delivers it
+    (zenoh's, or a publishing thread of the same session), without a lock on the
+    hot path: a count may rarely be lost to a race. Errors are rare and counted
+    per key.
     """
 
     def __init__(self) -> None:
@@ -215,7 +218,7 @@ class Bus:
                 raise DecodeError(f"expected {name}, the sample says it is {schema_of(sample)}")
             return codec.decode(sample.payload.to_bytes(), type_)
 
-        return self._subscribe_decoded(key_expr, decode, lambda _key, msg: callback(msg))
+        return self._subscribe_decoded(key_expr, decode, lambda _key, msg: callback(msg), ordered=True)
 
     def subscribe_any(
         self, key_expr: str, callback: Callable[[str, msgspec.Struct], None]
@@ -232,15 +235,18 @@ class Bus:
                 raise DecodeError(f"the encoding {sample.encoding} names no message type")
             return codec.decode_named(sample.payload.to_bytes(), schema)
 
-        return self._subscribe_decoded(key_expr, decode, callback)
+        return self._subscribe_decoded(key_expr, decode, callback, ordered=False)
 
     def _subscribe_decoded(
         self,
         key_expr: str,
         decode: Callable[[zenoh.Sample], Any],
         callback: Callable[[str, Any], None],
+        *,
+        ordered: bool,
     ) -> zenoh.Subscriber:
-        """The one decode-count-deliver path of every typed subscription."""
+        """The one decode-count-deliver path of every typed subscription; ``ordered``: see
+        :func:`_in_wire_order`."""
         received = self.stats.receive_counter()
 
         def on_sample(sample: zenoh.Sample) -> None:
@@ -256,7 +262,8 @@ class Bus:
             except Exception as err:  # one failing handler must not stop the session's thread
                 self._callback_failed(str(sample.key_expr), err)
 
-        return self._declare(self.session.declare_subscriber(key_expr, _in_wire_order(on_sample)))
+        handler = _in_wire_order(on_sample) if ordered else on_sample
+        return self._declare(self.session.declare_subscriber(key_expr, handler))
 
     def subscribe_raw(self, key_expr: str, callback: Callable[[zenoh.Sample], None]) -> zenoh.Subscriber:
         """Receive raw samples (recorder, introspection); callback errors are still contained."""
@@ -267,7 +274,7 @@ class Bus:
             received[0] += 1
             self._deliver(str(sample.key_expr), callback, sample)
 
-        return self._declare(self.session.declare_subscriber(key_expr, _in_wire_order(on_sample)))
+        return self._declare(self.session.declare_subscriber(key_expr, on_sample))
 
     def serve(self, key_expr: str, answer: Callable[[], msgspec.Struct]) -> zenoh.Queryable:
         """Answer queries on ``key_expr`` with a fresh message (introspection only)."""

@@ -155,6 +155,7 @@ class ExecutorService(Service[ExecutorConfig]):
     def __init__(self, config: ExecutorConfig, bus: Bus) -> None:
         super().__init__(config, bus)
         self._inbox: queue.SimpleQueue[msgspec.Struct | _Peer] = queue.SimpleQueue()
+        self._last_tick = -1
         self._failure = ""
 
     def setup(self) -> None:
@@ -193,6 +194,9 @@ class ExecutorService(Service[ExecutorConfig]):
             self._inbox.put(_Peer(service, alive))
 
     def _process(self, item: msgspec.Struct | _Peer) -> None:
+        if isinstance(item, ObservedState) and item.header.stamp_ns == self._last_tick:
+            self._ack(item.header.stamp_ns)  # re-sent by a waiting lockstep twin: handled once
+            return
         try:
             if isinstance(item, _Peer):
                 log.info("%s is %s", item.service, "alive" if item.alive else "not alive")
@@ -205,8 +209,11 @@ class ExecutorService(Service[ExecutorConfig]):
             self._failure = f"handling a {type(item).__name__} failed: {err!r}"
         self._status = self.runner.status
         if isinstance(item, ObservedState):
-            stamp = item.header.stamp_ns
-            self._acks.publish(TickAck(header=self._acks.header(stamp), service=self.name, stamp_ns=stamp))
+            self._last_tick = item.header.stamp_ns
+            self._ack(self._last_tick)
+
+    def _ack(self, stamp: int) -> None:
+        self._acks.publish(TickAck(header=self._acks.header(stamp), service=self.name, stamp_ns=stamp))
 
     def _publish(self, out: list[msgspec.Struct]) -> None:
         for msg in out:

@@ -1,16 +1,16 @@
 """The planner on the bus: plan requests answered from the twin's latest view of the world.
 
-Zenoh callbacks only queue what arrives: observed states, world descriptions
-and requests, in one queue, in arrival order. The thread that calls
-:meth:`PlannerService.run` takes them in that order with the
+Zenoh callbacks keep the newest observed state and world description and
+queue the requests; the thread that calls :meth:`PlannerService.run` solves
+them one at a time, in arrival order, with the
 :class:`~services.planner.hybrid.HybridPlanner` built in ``setup()`` (so
-``ready`` means the planner can plan): a request is solved from the observed
-state and world that came before it, and each observed state is acknowledged
-with a tick-ack once everything before it is answered. A twin in lockstep that
-counts the planner among its clocked services therefore holds sim time while
-the planner works, so planning takes no sim time and a seeded run repeats
-whatever the machine's load. The world description is the twin's periodic
-one, so a restarted planner needs to ask nobody for it.
+``ready`` means the planner can plan). With ``clocked`` (a lockstep twin waits
+for the planner's tick-acks) observed states and world descriptions join the
+requests' queue instead: a request is solved from the state that came before
+it, and each tick is acked once everything before it is answered, so sim time
+stands still while the planner works and a seeded run repeats whatever the
+machine's load. The world description is the twin's periodic one, so a
+restarted planner needs to ask nobody for it.
 
 Plan requests come from the operator (``operator/plan_request``) and from the
 executor (``executor/plan_request``: in ``between_steps`` mode it asks for a
@@ -108,9 +108,15 @@ class PlannerConfig(ServiceConfig, kw_only=True, forbid_unknown_fields=True):
     ``twin_timeout_s`` is how long (wall time) the twin may be silent before
     requests are refused instead of planned from an old state; ``max_plans``
     is how many plans (the latest revision of each) are held for reactions.
+    ``clocked``: a lockstep twin waits for this planner's tick-acks (it lists it
+    in its ``clocked``): observed states and world descriptions are then taken in
+    order with the requests, a request is solved from the state that came before
+    it, and each tick is acked once everything before it is answered. Otherwise
+    a request is solved from the newest state heard, and no tick is acked.
     """
 
     model: str = "openarm"
+    clocked: bool = False
     seed: int = 1
     budget_s: Annotated[float, msgspec.Meta(gt=0, le=600)] = 5.0
     twin_timeout_s: Annotated[float, msgspec.Meta(gt=0, le=3600)] = 3.0
@@ -248,8 +254,9 @@ class PlannerService(Service[PlannerConfig]):
                 self.handle(item)
 
     def _take(self, heard: _Heard) -> None:
-        """The newest observed state or world; an observed state's tick is acknowledged, since every
-        request that came before it has been answered."""
+        """(Clocked) the newest observed state or world; an observed state's tick is acknowledged,
+        since every request that came before it has been answered. A tick the twin re-sends while it
+        waits is acknowledged again."""
         if isinstance(heard.msg, WorldDescription):
             self._world = heard
             return
@@ -279,10 +286,18 @@ class PlannerService(Service[PlannerConfig]):
 
     def _on_observed(self, msg: ObservedState) -> None:
         self._twin_heard_at = time.monotonic()
-        self._inbox.put(_Heard(msg, self._twin_heard_at))
+        self._heard(_Heard(msg, self._twin_heard_at))
 
     def _on_world(self, msg: WorldDescription) -> None:
-        self._inbox.put(_Heard(msg, time.monotonic()))
+        self._heard(_Heard(msg, time.monotonic()))
+
+    def _heard(self, heard: _Heard) -> None:
+        if self.config.clocked:
+            self._inbox.put(heard)
+        elif isinstance(heard.msg, WorldDescription):
+            self._world = heard
+        else:
+            self._observed = heard
 
     def _on_reaction(self, msg: ReactionRequest) -> None:
         """Queue the reactions the planner answers; the executor handles the other policies."""

@@ -94,6 +94,7 @@ class ReactivityService(Service[ReactivityConfig]):
     def __init__(self, config: ReactivityConfig, bus: Bus) -> None:
         super().__init__(config, bus)
         self._inbox: queue.SimpleQueue[msgspec.Struct] = queue.SimpleQueue()
+        self._last_tick = -1
         self._failure = ""
         self._status: MonitorStatus | None = None
         self._handled: Counter[str] = Counter()
@@ -136,6 +137,9 @@ class ReactivityService(Service[ReactivityConfig]):
         return "ready", ""
 
     def _process(self, msg: msgspec.Struct) -> None:
+        if isinstance(msg, ObservedState) and msg.header.stamp_ns == self._last_tick:
+            self._ack(msg.header.stamp_ns)  # re-sent by a waiting lockstep twin: handled once
+            return
         try:
             for out in self.engine.handle(msg):
                 pub = self._publishers[type(out)]
@@ -145,10 +149,13 @@ class ReactivityService(Service[ReactivityConfig]):
             self._failure = f"handling a {type(msg).__name__} failed: {err!r}"
         self._handled[type(msg).__name__] += 1
         if isinstance(msg, ObservedState):
-            stamp = msg.header.stamp_ns
-            self._acks.publish(TickAck(header=self._acks.header(stamp), service=self.name, stamp_ns=stamp))
+            self._last_tick = msg.header.stamp_ns
+            self._ack(self._last_tick)
             if self.engine.status_due():
                 self._publish_status()
+
+    def _ack(self, stamp: int) -> None:
+        self._acks.publish(TickAck(header=self._acks.header(stamp), service=self.name, stamp_ns=stamp))
 
     def _publish_status(self) -> None:
         status = self.engine.status()

@@ -119,6 +119,7 @@ def test_the_stack_gets_the_scenarios_scene_seed_mode_rts_and_recording():
     clocked = 'clocked=["executor", "reactivity", "planner"]'
     assert settings["twin"] == ["clock=lockstep", clocked, "scene=coaster", "seed=7"]
     assert settings["executor"] == ["mode=open_loop"]
+    assert settings["planner"] == ["clocked=true"]
     assert settings["reactivity"] == ["builtin_library=false", f'library=["{BUILTIN_DIR}"]']
     assert settings["recorder"] == ["file=r.mcap"]
 

@@ -366,8 +366,9 @@ def test_planner_errors_map_to_the_layer_that_raised_them():
 @pytest.fixture
 def planner_here(router, bus) -> Iterator[PlannerService]:
     """A planner service running in this process on the test's router, fed the coaster scene's start
-    (the twin's observed state and world, published by the test), so a fault can be injected into it."""
-    config = PlannerConfig(bus=BusConfig(router=router), twin_timeout_s=600.0)
+    (the twin's observed state and world, published by the test), so a fault can be injected into it;
+    clocked, as a lockstep twin runs it (the module's other planner runs free beside a free twin)."""
+    config = PlannerConfig(bus=BusConfig(router=router), twin_timeout_s=600.0, clocked=True)
     sim = Sim("coaster", 0)
     sim.inject(SetNoise())
     header = Header("sim", 0, sim.time_ns)

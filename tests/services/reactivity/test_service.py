@@ -67,6 +67,7 @@ class Driver:
         self.events: list[ReactionEvent] = []
         self.statuses: list[MonitorStatus] = []
         self.acked = -1
+        self.acks: Counter[int] = Counter()
         self._taken = 0
         self._observed = bus.publisher(OBSERVED)
         self._pubs = {name: bus.publisher(topic) for name, topic in INPUT_TOPICS.items()}
@@ -84,6 +85,7 @@ class Driver:
         with self._lock:
             if isinstance(msg, TickAck):
                 self.acked = max(self.acked, msg.stamp_ns)
+                self.acks[msg.stamp_ns] += 1
             elif type(msg) in self._into:
                 self._into[type(msg)].append(msg)
             self._lock.notify_all()
@@ -277,6 +279,18 @@ def test_monitors_re_arm_only_when_the_executor_reports_the_update_applied(drive
     driver.send(applied(req))
     (again,) = run_deviating(driver, 62, 12, container_dx=0.05)
     assert again.policy == "geom.adapt" and again.revision == 1
+
+
+def test_a_tick_a_waiting_lockstep_twin_sends_again_is_acked_again_but_handled_once(driver):
+    """The twin re-sends the tick it waits on (a clocked planner may take seconds): monitors must not
+    see one sample twice."""
+    tick = observed(t(0))
+    driver.sample(tick)
+    handled = driver._handled("ObservedState")
+    driver._observed.publish(tick)
+    with driver._lock:
+        assert driver._lock.wait_for(lambda: driver.acks[tick.header.stamp_ns] == 2, 5)
+    assert driver._handled("ObservedState") == handled
 
 
 def test_a_broken_rt_stops_the_service_at_start_with_the_precise_error(router, tmp_path):
