@@ -91,6 +91,10 @@ class Features:
         """The (F,) float32 state vector of ``observed`` for ``context``."""
         joints = observed.joints
         order = self._joint_order(tuple(joints.names))
+        for field in ("positions", "velocities", "efforts"):
+            got = len(getattr(joints, field))
+            if got != len(joints.names):
+                raise DatasetError(f"observed joints have {got} {field} for {len(joints.names)} names")
         parts = [
             np.asarray(values, dtype=float)[order]
             for values in (joints.positions, joints.velocities, joints.efforts)

@@ -12,6 +12,8 @@ per-scene code. A step that has no valid motion stops the plan with a
 
 from __future__ import annotations
 
+import logging
+
 import msgspec
 
 from common.messages import (
@@ -32,6 +34,8 @@ from services.planner.templates import Grounding, TemplateParams, load_template_
 from services.planner.templates.actions import ground, objects_of
 
 __all__ = ["GROUNDING_RETRIES", "HybridPlanner"]
+
+log = logging.getLogger(__name__)
 
 GROUNDING_RETRIES = 2
 """Task plans tried again without the reach an ungroundable action relied on."""
@@ -102,11 +106,12 @@ class HybridPlanner:
             try:
                 return _grounded(self.grounding(observed, world, symbolic.facts), symbolic, prefix)
             except GroundingError as error:
-                failed = next(a for a in symbolic.actions if str(a) == error.action)
-                relied = {f for f in failed.preconditions if f.predicate == "reachable"} - unreachable
-                if not relied:
+                failed = next((a for a in symbolic.actions if str(a) == error.action), None)
+                relied = {f for f in failed.preconditions if f.predicate == "reachable"} if failed else set()
+                if not relied - unreachable:
                     raise
                 unreachable |= relied
+                log.info("%s; planning again without %s", error, ", ".join(map(str, sorted(relied, key=str))))
                 failure = error
         raise failure
 

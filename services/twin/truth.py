@@ -37,7 +37,6 @@ from services.twin.sim import Sim
 
 __all__ = ["KINDS", "Judged", "Snapshot", "Truth", "Verdict"]
 
-KINDS = ("move", "pick", "transport", "place", "pour", "pull", "handover")
 MOVE_TOLERANCE_M = 0.03
 """A free motion ends this close to its goal (the servos lag 1-2 cm in fast moves)."""
 KNOCK_M = 0.02
@@ -239,6 +238,8 @@ _JUDGES = {
     "pull": _pull,
     "handover": _handover,
 }
+KINDS = tuple(_JUDGES)
+"""The kinds of action :meth:`Truth.judge` judges."""
 
 
 def _tilt(quat: np.ndarray) -> float:

@@ -34,9 +34,7 @@ class CollectConfig(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_fi
     episodes: Count = 200
     seed: Seed = 0
     failure_rate: Fraction = 0.5
-    scenes: dict[str, float] = msgspec.field(
-        default_factory=lambda: {"coaster": 0.5, "pour": 0.25, "plug": 0.25}
-    )
+    scenes: dict[str, float] = msgspec.field(default_factory=lambda: dict(DEFAULT_SCENES))
     lead_s: Seconds = 0.3
     settle_s: Seconds = 0.5
     timeout_s: Annotated[float, msgspec.Meta(gt=0.0, le=600.0)] = 60.0

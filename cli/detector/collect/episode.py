@@ -21,6 +21,7 @@ from cli.loop import PERIOD_NS, ROBOT, Loop
 from common.errors import RtampError
 from common.messages import Action, ExpectedState, Header, Plan, SetNoise, Step
 from common.robot.transforms import pose_to_arrays
+from services.detector.errors import DatasetError
 from services.detector.features import Features, context_of, features_for
 from services.detector.labels import IDLE, label_map, step_name
 from services.executor.runner import Runner, RunnerConfig
@@ -144,7 +145,11 @@ class _Run:
         self._inject_if_due()
         mark = len(self.loop.log)
         self.loop.tick()
-        expected = next(m.msg for m in reversed(self.loop.log[mark:]) if isinstance(m.msg, ExpectedState))
+        expected = next(
+            (m.msg for m in reversed(self.loop.log[mark:]) if isinstance(m.msg, ExpectedState)), None
+        )
+        if expected is None:
+            raise DatasetError(f"tick at {self.loop.sim.time_ns} ns: the executor stated no expected state")
         observed = self.loop.observed
         label = self.labels.label_of(expected.action_name, step_name(expected.action_id, expected.step_id))
         self.vectors.append(self.recorder.features.vector(observed, self.context))

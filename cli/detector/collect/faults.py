@@ -46,8 +46,6 @@ from services.detector.labels import label_map, step_name
 
 __all__ = ["FAILURE_KINDS", "Aim", "Fault", "draw_fault", "faults_for"]
 
-FAILURE_KINDS = ("missed_grasp", "drop", "slip", "target_moved", "spill", "stuck")
-
 
 class Fault(NamedTuple):
     """One injection: its kind, the execution it aims at (action index, label), the step it fires in and
@@ -172,3 +170,5 @@ _INJECTIONS = {
     "spill": _spill,
     "stuck": _stuck,
 }
+FAILURE_KINDS = tuple(_INJECTIONS)
+"""The kinds of failure the collector injects, in the manifest's order."""

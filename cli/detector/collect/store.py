@@ -145,9 +145,7 @@ def write_shard(path: Path, episodes: list[tuple[int, Episode]], first_execution
 
     Returns the shard's entry of the manifest (file, episodes, samples, executions).
     """
-    arrays: dict[str, list[np.ndarray]] = {
-        k: [] for k in ("features", "label", "episode", "t_ns", "execution")
-    }
+    arrays: dict[str, list[np.ndarray]] = {k: [] for k in _SAMPLE_FIELDS}
     rows: dict[str, list] = {k: [] for k in _EXEC_FIELDS}
     offset, number = 0, first_execution
     for index, episode in episodes:

@@ -69,6 +69,13 @@ def test_a_state_missing_a_joint_is_refused_naming_it(features):
         features.vector(observed)
 
 
+def test_a_state_without_velocities_is_refused_naming_the_field(features):
+    joints = [n.removesuffix(".pos") for n in features.names if n.endswith(".pos")]
+    observed = ObservedState(H, JointState(names=joints, positions=[0.0] * len(joints)))
+    with pytest.raises(DatasetError, match="0 velocities for"):
+        features.vector(observed)
+
+
 def test_the_context_is_the_plans_object_and_where_it_goes():
     pick = Action("a0", "pick", {"a": "right", "o": "bottle", "s": "table"})
     place = Action("a1", "place", {"a": "right", "o": "bottle", "s": "coaster"})
