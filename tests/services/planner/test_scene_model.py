@@ -216,3 +216,25 @@ def test_a_path_names_its_first_colliding_sample_and_leaves_every_pair_checked_a
     assert first == singly.index(True) > 0
     assert model.first_collision(above, columns, samples[:first]) is None
     assert model.in_collision(left_in_table)
+
+
+def test_a_path_that_lowers_a_held_object_into_the_table_is_caught_where_the_object_touches(
+    scene_start, kinematics
+):
+    """The held object moves with the arm's joints, so its pairs stay on after the first sample."""
+    world = world_of(scene_start, "coaster")
+    model = SceneModel(kinematics, world)
+    bottle = position(world, "bottle")
+    up, down = (hand_q(model, bottle + np.array([0.0, 0.0, dz])) for dz in (0.10, -0.03))
+    model.attach("bottle", "right", hand_q(model, bottle))  # grasped where it stands, then carried up
+    columns = [
+        model.model.idx_qs[model.model.getJointId(j)] for j in model.kin.description.arm("right").joints
+    ]
+    samples = up[columns] + np.linspace(0.0, 1.0, 40)[:, None] * (down[columns] - up[columns])
+    singly = []
+    for sample in samples:
+        q = up.copy()
+        q[columns] = sample
+        singly.append(frozenset(("table", "bottle")) in owners(model.collisions(q)))
+    assert not singly[0] and any(singly), "the bottle starts above the table and ends in it"
+    assert model.first_collision(up, columns, samples) == singly.index(True)
