@@ -9,7 +9,9 @@ The deviations a request states become one *correction* of the hand's poses,
   releases it ends;
 - a free object that is not where the plan expects it (a coaster moved) gives
   ``left = T_observed · T_expected⁻¹`` (world frame), applied to the steps of
-  actions that take that object as an argument: the hand follows the object.
+  actions that take that object as an argument: the hand follows the object
+  until it takes it up (a bottle pushed on the approach is grasped where it is,
+  and from there on it sits in the hand as planned: the place is not moved).
 
 Each step of the arm is resampled (every :data:`ADAPT_STEP_RAD` of the largest
 joint change), every sample's grasp-site pose corrected and solved by IK seeded
@@ -27,7 +29,7 @@ reach into a grasp is not applicable: that is geom.replan's.
 
 from __future__ import annotations
 
-from collections.abc import Mapping, Sequence
+from collections.abc import Collection, Mapping, Sequence
 from dataclasses import dataclass
 from functools import cached_property
 
@@ -148,9 +150,10 @@ class _Deviations:
             )
         return cls(held, right, free, observed)
 
-    def left_for(self, action: Action) -> Pose:
-        """The world-frame correction of ``action``: its free argument's, if one deviated."""
-        moved = [self.free[name] for name in action.args.values() if name in self.free]
+    def left_for(self, action: Action, held: Collection[str]) -> Pose:
+        """The world-frame correction of ``action``: its free argument's, if one deviated. An object
+        in ``held`` was taken up since it was seen: it is where the hand holds it, no longer followed."""
+        moved = [self.free[n] for n in action.args.values() if n in self.free and n not in held]
         if len(moved) > 1 and not _close(moved[0], moved[1]):
             raise NotApplicableError(
                 f"geom.adapt: {action.id} takes two objects that moved differently; that needs a replan"
@@ -172,7 +175,7 @@ class _Walk:
         """Objects this hand put down while corrected, and the left correction they were put down with."""
 
     def action(self, action: Action, steps: Sequence[Step]) -> list[Step]:
-        left = self.dev.left_for(action)
+        left = self.dev.left_for(action, self.g.in_hand)
         released = False
         out = []
         for k, step in enumerate(steps):
@@ -195,9 +198,10 @@ class _Walk:
         if step.trajectory is not None:
             if target.is_identity and self.started and not self.now.is_identity:
                 path, self.rejoined = self._rejoined(step.trajectory), True
+                planned_ns = step.trajectory.points[-1].t_ns
             else:
-                path = self._solved(step.trajectory, target)
-            trajectory = self._retimed(path, step.trajectory.points[-1].t_ns)
+                path, planned_ns = self._solved(step.trajectory, target)
+            trajectory = self._retimed(path, planned_ns)
             notes |= {"trajectory": trajectory, "duration_ns": trajectory.points[-1].t_ns}
             self.now, self.started = target, True
         end = self.now if not self.rejoined else Correction()
@@ -217,13 +221,11 @@ class _Walk:
         return msgspec.structs.replace(step, **notes)
 
     def _expected(self, name: str, planned: Pose) -> Pose:
-        """Where ``name`` now stands for the plan: a moved object where it was seen, one this hand put
-        down while following a moved object moved with it."""
-        if name in self.dev.observed:
-            return self.dev.observed[name]
+        """Where ``name`` now stands for the plan: one this hand put down while following a moved object
+        moved with it, a moved object it did not put down where it was seen."""
         if name in self.placed:
             return compose(self.placed[name], planned)
-        return planned
+        return self.dev.observed.get(name, planned)
 
     def _other_arm(self, step: Step) -> Step:
         """The other arm's step as planned, checked against this arm where the correction put it."""
@@ -242,13 +244,13 @@ class _Walk:
         self.g.q = motion.full(self.g.q, step.trajectory.points[-1].positions)
         return step
 
-    def _solved(self, trajectory: JointTrajectory, target: Correction) -> np.ndarray:
-        """IK of every corrected sample in turn, from the present joints, blending ``now`` into ``target``."""
-        samples = _resampled(trajectory.points)
+    def _solved(self, trajectory: JointTrajectory, target: Correction) -> tuple[np.ndarray, int]:
+        """IK of every corrected sample in turn, from the present joints, blending ``now`` into ``target``;
+        and the planned time of the samples solved (the corrected path takes no less)."""
+        previous, samples, planned_ns = self._ahead(trajectory)
         same = (self.now.left, self.now.right) == (target.left, target.right)
         path = [self.motion.arm_q(self.g.q)]
-        carried = path[0] - np.asarray(trajectory.points[0].positions)
-        previous = np.asarray(trajectory.points[0].positions)
+        carried = path[0] - previous
         for k, q in enumerate(samples, 1):
             hand = self.kin.fk_matrix(self.arm, q)
             hand = target.transform(hand) if same else self.now.towards(target, k / len(samples), hand)
@@ -260,7 +262,24 @@ class _Walk:
                 raise IkFailedError(f"{self.arm} arm: IK along the corrected path at sample {k}: {why}", k)
             path.append(solved)
             carried, previous = solved - q, q
-        return np.array(path)
+        return np.array(path), planned_ns
+
+    def _ahead(self, trajectory: JointTrajectory) -> tuple[np.ndarray, np.ndarray, int]:
+        """The planned sample the arm is at, the samples after it and the planned time they take.
+
+        A later step starts where the step before it ended, at its first point. The request's own step
+        may be well under way (1.4 s into a carry): the arm is at the planned sample nearest its joints,
+        and the offset carried into the IK is measured from there, not from the step's first point, which
+        the arm has long left behind.
+        """
+        samples, times = _resampled(trajectory.points)
+        planned = np.vstack([trajectory.points[0].positions, samples])
+        times = np.concatenate([[trajectory.points[0].t_ns], times])
+        at = 0
+        if not self.started:
+            at = int(np.argmin(np.abs(planned - self.motion.arm_q(self.g.q)).max(axis=1)))
+        ahead = planned[at + 1 :] if at + 1 < len(planned) else planned[-1:]
+        return planned[at], ahead, round(times[-1] - times[at])
 
     def _rejoined(self, trajectory: JointTrajectory) -> np.ndarray:
         """The planned joint path with the present joint offset fading out along it: it ends as planned."""
@@ -325,13 +344,18 @@ def _close(a: Pose, b: Pose, metres: float = 1e-3, radians: float = 1e-2) -> boo
     return float(np.linalg.norm(pa - pb)) <= metres and quat_angle(qa, qb) <= radians
 
 
-def _resampled(points: Sequence) -> np.ndarray:
+def _resampled(points: Sequence) -> tuple[np.ndarray, np.ndarray]:
     """The planned trajectory's waypoints after the first, with points between them every ADAPT_STEP_RAD
-    (rows; the fractions of each segment as ``np.linspace`` gives them, built for all segments at once)."""
+    (rows; the fractions of each segment as ``np.linspace`` gives them, built for all segments at once),
+    and the time of each (ns, linear along its segment)."""
     positions = np.array([p.positions for p in points])
+    times = np.array([p.t_ns for p in points], dtype=float)
     delta = np.diff(positions, axis=0)
     counts = np.maximum(1, np.ceil(np.abs(delta).max(axis=1) / ADAPT_STEP_RAD).astype(int))
     segment = np.repeat(np.arange(len(delta)), counts)
     k = np.arange(1, counts.sum() + 1) - np.repeat(np.cumsum(counts) - counts, counts)
     fraction = np.where(k == counts[segment], 1.0, k * (1.0 / counts[segment]))
-    return positions[segment] + fraction[:, None] * delta[segment]
+    return (
+        positions[segment] + fraction[:, None] * delta[segment],
+        times[segment] + fraction * np.diff(times)[segment],
+    )

@@ -97,6 +97,42 @@ def test_the_container_follows_its_planned_path_although_it_slipped_and_tilted_i
     replay(hybrid, slid_and_tilted, update, world)
 
 
+@pytest.fixture
+def off_centre_mid_carry(scene_start, planned) -> Situation:
+    """The coaster scene 1.4 s into the carry, the bottle held 7 mm off-centre, the arm held there while
+    the reaction is asked for: the arm is far from the carry's first point."""
+    plan = planned("coaster").plan
+    sim = scene_start("coaster")
+    run_first_action(sim, plan)
+    sim.inject(ObjectInHandOffset("bottle", Pose(position=Vec3(0.007, 0.0, 0.0))))
+    sim.command_trajectory(sim.time_ns, plan.actions[1].steps[0].trajectory)
+    sim.step(round(1.4e9 / sim.dt_ns))
+    sim.hold()
+    sim.step(50)
+    observed, world = observe(sim)
+    trigger = in_hand_trigger(plan, observed, "bottle")
+    return Situation(plan, observed, world, request("geom.adapt", plan, [trigger]))
+
+
+def test_an_offset_seen_well_into_the_carry_corrects_the_rest_of_it_from_where_the_arm_is(
+    hybrid, policies, off_centre_mid_carry
+):
+    plan, observed, world, adapt = off_centre_mid_carry
+    carry = plan.actions[1].steps[0]
+    joints = dict(zip(observed.joints.names, observed.joints.positions, strict=True))
+    now = np.array([joints[name] for name in carry.trajectory.joint_names])
+    assert np.abs(now - carry.trajectory.points[0].positions).max() > 0.3
+    update = policies.answer(adapt, plan, observed, world)
+    assert (update.from_action, update.from_step) == ("a1", "a1.carry")
+    new_carry, lower = update.actions[0].steps[:2]
+    assert new_carry.duration_ns < carry.duration_ns
+    held = compose(inverse(observed.end_effectors["right"]), observed.objects["bottle"])
+    for new, old in ((new_carry, carry), (lower, plan.actions[1].steps[1])):
+        planned = object_at_end(hybrid, old, old.expected_in_hand["bottle"])
+        assert_same_pose(object_at_end(hybrid, new, held), planned, 2e-3, 0.02, new.id)
+    replay(hybrid, off_centre_mid_carry, update, world)
+
+
 def coaster_trigger(observed, before: Pose) -> Trigger:
     """What the object_localization monitor states: the coaster seen away from where the plan has it."""
     return Trigger(
@@ -174,6 +210,34 @@ def test_a_coaster_moved_while_the_gripper_closes_is_followed_from_the_grasp_on(
     )
     np.testing.assert_allclose(moved, [0.04, 0.03, 0.0], atol=2e-3)
     replay(hybrid, Situation(plan, observed, world, close), update, world)
+
+
+def test_a_bottle_seen_moved_before_the_grasp_is_followed_until_taken_up_and_then_placed_as_planned(
+    hybrid, policies, scene_start, planned
+):
+    plan = planned("coaster").plan
+    pick = plan.actions[0]
+    close = next(i for i, s in enumerate(pick.steps) if s.kind == "close")
+    sim = scene_start("coaster")
+    run_through(sim, plan, pick.steps[close - 1].id)
+    before = sim.observe(H).objects["bottle"]
+    sim.inject(MoveObject("bottle", delta=Vec3(0.0, 0.004, 0.0)))
+    sim.step(50)
+    observed, world = observe(sim)
+    seen = Trigger(
+        "object_localization",
+        "m-bottle",
+        {"object": "bottle"},
+        observed={"bottle": observed.objects["bottle"]},
+        expected={"bottle": before},
+    )
+    adapt = ReactionRequest(H, "r-seen", "geom.adapt", plan.plan_id, 0, pick.id, pick.steps[close].id, [seen])
+    update = policies.answer(adapt, plan, observed, world)
+    new, old = update.actions[0].steps[-1], pick.steps[-1]
+    moved = pose_to_arrays(new.commanded_ee["right"])[0] - pose_to_arrays(old.commanded_ee["right"])[0]
+    np.testing.assert_allclose(moved, [0.0, 0.004, 0.0], atol=1e-3)
+    assert update.actions[1].steps[-1] == plan.actions[1].steps[-1]
+    replay(hybrid, Situation(plan, observed, world, adapt), update, world)
 
 
 def test_the_transit_home_blends_back_onto_the_planned_joints(policies, coaster_moved):
