@@ -36,6 +36,7 @@ from rich.table import Table
 
 from cli import graph as graph_mod
 from cli import plots, stack
+from cli.console import NO_STACK, USAGE, err
 from cli.options import bus_config
 from cli.scenario import MODES, Episode, Loaded, RunResult, Scenario, find, load, shipped
 from common.bus import Bus, Publisher
@@ -99,10 +100,8 @@ STALL_S = 30.0
 """Wall seconds without an observed state (or in a phase that waits on one answer) before giving up."""
 PLANNING_S = 120.0
 """Wall seconds the planner gets to answer the plan request."""
-USAGE, NO_STACK = 2, 3
 
 out = Console()
-err = Console(stderr=True, soft_wrap=True, highlight=False)
 
 
 # -- the core: one episode on a bus ------------------------------------------------------------------

@@ -21,20 +21,14 @@ from typing import Annotated, Any
 
 import typer
 from rich.console import Console
-from rich.progress import (
-    BarColumn,
-    MofNCompleteColumn,
-    Progress,
-    TextColumn,
-    TimeElapsedColumn,
-    TimeRemainingColumn,
-)
+from rich.progress import Progress
 from rich.table import Table
 
 from cli.campaign.plan import Episode, plan
 from cli.campaign.report import write_report
 from cli.campaign.store import Record, Settings, Store, scenario_ref
 from cli.campaign.workers import run_all
+from cli.console import NO_STACK, err, progress, refuse
 from cli.options import Robot
 from cli.scenario import MODES, Loaded, find, load, shipped
 from common.errors import ConfigError
@@ -43,15 +37,8 @@ __all__ = ["DEFAULT_EPISODES", "campaign", "register"]
 
 DEFAULT_EPISODES = 2
 DEFAULT_ROOT = Path("runs/campaign")
-USAGE, NO_STACK = 2, 3
 
 out = Console()
-err = Console(stderr=True, soft_wrap=True, highlight=False)
-
-
-def _refuse(message: str) -> typer.Exit:
-    err.print(f"[red]error:[/red] {message}")
-    return typer.Exit(USAGE)
 
 
 def _names(values: list[str]) -> list[str]:
@@ -64,11 +51,11 @@ def _scenarios(names: list[str]) -> list[Loaded]:
     try:
         loaded = [load(find(name)) for name in chosen]
     except ConfigError as error:  # ScenarioError included
-        raise _refuse(str(error)) from None
+        raise refuse(str(error)) from None
     seen: dict[str, Path] = {}
     for item in loaded:
         if item.scenario.name in seen:
-            raise _refuse(
+            raise refuse(
                 f"two scenarios are named {item.scenario.name!r} ({seen[item.scenario.name]}, {item.path}); "
                 "a campaign keeps results by name"
             )
@@ -80,7 +67,7 @@ def _modes(values: list[str]) -> list[str]:
     modes = _names(values) or list(MODES)
     for mode in modes:
         if mode not in MODES:
-            raise _refuse(f"--modes: {mode!r} is not a mode; modes: {', '.join(MODES)}")
+            raise refuse(f"--modes: {mode!r} is not a mode; modes: {', '.join(MODES)}")
     return list(dict.fromkeys(modes))
 
 
@@ -96,17 +83,8 @@ def default_out(settings: Settings) -> Path:
 
 def _progress() -> Progress:
     """On the stderr of now: while a worker brings its stack up, ``sys.stderr`` is a capture of it."""
-    return Progress(
-        TextColumn("{task.description}"),
-        BarColumn(),
-        MofNCompleteColumn(),
-        TextColumn("{task.fields[ok]} succeeded"),
-        TimeElapsedColumn(),
-        TimeRemainingColumn(),
-        console=Console(file=sys.stderr, soft_wrap=True, highlight=False),
-        redirect_stdout=False,
-        redirect_stderr=False,
-    )
+    console = Console(file=sys.stderr, soft_wrap=True, highlight=False)
+    return progress("{task.fields[ok]} succeeded", console=console, redirect=False)
 
 
 def _line(record: Record) -> str:
@@ -121,17 +99,17 @@ def _run(
     store: Store, pending: list[Episode], total: int, workers: int, robot: str, timeout: float
 ) -> list[str]:
     lock = threading.Lock()
-    with _progress() as progress:
+    with _progress() as bar:
         ok = sum(r.result.success for r in store.records)
-        task = progress.add_task("campaign", total=total, completed=len(store.records), ok=ok)
+        task = bar.add_task("campaign", total=total, completed=len(store.records), ok=ok)
 
         def keep(record: Record) -> None:
             nonlocal ok
             with lock:
                 store.append(record)
                 ok += record.result.success
-                progress.update(task, advance=1, ok=ok, description=str(record.key))
-                progress.console.print(_line(record))
+                bar.update(task, advance=1, ok=ok, description=str(record.key))
+                bar.console.print(_line(record))
 
         return run_all(
             pending, out=store.out, workers=workers, robot=robot, timeout_s=timeout, on_record=keep
@@ -199,7 +177,7 @@ def campaign(
     try:
         store = Store(out_dir or default_out(settings), settings)
     except ConfigError as error:
-        raise _refuse(str(error)) from None
+        raise refuse(str(error)) from None
     with store:
         for warning in store.warnings:
             err.print(f"[yellow]warning:[/yellow] {warning}")

@@ -12,45 +12,17 @@ from typing import Annotated, Any
 
 import typer
 from rich.console import Console
-from rich.progress import (
-    BarColumn,
-    MofNCompleteColumn,
-    Progress,
-    TextColumn,
-    TimeElapsedColumn,
-    TimeRemainingColumn,
-)
 from rich.table import Table
 
+from cli.console import progress, refuse
 from cli.detector.collect import DEFAULT_DATA, DEFAULT_DEMOS
 
 __all__ = ["detector_app", "register"]
-
-USAGE = 2
 
 detector_app = typer.Typer(
     help="The learned failure detector: its data (collect, demos), its models.", no_args_is_help=True
 )
 out = Console()
-err = Console(stderr=True, highlight=False)
-"""Resolves sys.stderr when it writes, so a test runner that swaps it sees the errors."""
-
-
-def _refuse(message: str) -> typer.Exit:
-    err.print(f"[red]error:[/red] {message}")
-    return typer.Exit(USAGE)
-
-
-def _progress() -> Progress:
-    return Progress(
-        TextColumn("{task.description}"),
-        BarColumn(),
-        MofNCompleteColumn(),
-        TextColumn("{task.fields[note]}"),
-        TimeElapsedColumn(),
-        TimeRemainingColumn(),
-        console=err,
-    )
 
 
 def _size_mb(directory: Path) -> float:
@@ -82,17 +54,17 @@ def collect(
         config = CollectConfig(episodes=episodes, seed=seed, failure_rate=failure_rate)
         directory = prepare_out(out_dir, force=force)
     except RtampError as error:
-        raise _refuse(str(error)) from None
+        raise refuse(str(error)) from None
     failed = 0
-    with _progress() as progress:
-        task = progress.add_task("episodes", total=episodes, note="")
+    with progress("{task.fields[note]}") as bar:
+        task = bar.add_task("episodes", total=episodes, note="")
 
         def show(summary: Any) -> None:
             nonlocal failed
             failed += summary.failed
             fault = f", {summary.fault}" if summary.fault else ""
             note = f"last: {summary.scene}{fault}; {failed} failed executions so far"
-            progress.update(task, advance=1, note=note)
+            bar.update(task, advance=1, note=note)
 
         manifest = run_collect(config, directory, workers=workers, on_episode=show)
     _collect_tables(manifest)
@@ -140,10 +112,10 @@ def demos(
         config = DemoConfig(n=n, seed=seed)
         directory = prepare_out(out_dir, force=force)
     except RtampError as error:
-        raise _refuse(str(error)) from None
-    with _progress() as progress:
-        task = progress.add_task("demonstrations", total=n, note="")
-        manifest = record_demos(config, directory, on_demo=lambda i, _: progress.update(task, advance=1))
+        raise refuse(str(error)) from None
+    with progress("{task.fields[note]}") as bar:
+        task = bar.add_task("demonstrations", total=n, note="")
+        manifest = record_demos(config, directory, on_demo=lambda i, _: bar.update(task, advance=1))
     table = Table("demo", "samples", "speed factors", "segments (true, kept aside)", title_justify="left")
     for entry in manifest["demos"]:
         speeds = ", ".join(f"{f:.2f}" for f in entry["speed"])
