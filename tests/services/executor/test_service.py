@@ -282,11 +282,14 @@ def test_teleop_error_pauses_the_run_and_rtamp_teleop_resume_continues_it(module
     library = ("builtin_library=false", f"library=['{_pause_library(tmp_path)}']")
     with stack(module, reactivity=library) as s:
         plan_id = request_plan(s)
-        s.traffic.step_started("a0.reach")
+        s.traffic.step_started("a0.approach")
         inject(s, SetEStop(pressed=True))
         request = s.traffic.wait(lambda: s.traffic.requests and s.traffic.requests[0], what="a request")
-        # The twin runs on while the test's injection travels: the press lands in the reach or the close.
-        assert request.plan_id == plan_id and request.step_id in ("a0.reach", "a0.close"), request
+        # The twin runs on while the test's injection travels (under load, as far as the pull): the request
+        # names the step the executor was running when the press was observed.
+        with s.traffic.cond:
+            running = next(e for e in reversed(s.traffic.expected) if e.header.stamp_ns <= request.header.stamp_ns)
+        assert request.plan_id == plan_id and request.step_id == running.step_id != "", (request, running)
         assert "paused" in health(s).reason
         inject(s, SetEStop(pressed=False))
         wrong = rtamp("teleop", "resume", "--router", s.router, "--request", "nobody")
