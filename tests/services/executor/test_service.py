@@ -287,8 +287,9 @@ def test_teleop_error_pauses_the_run_and_rtamp_teleop_resume_continues_it(module
         request = s.traffic.wait(lambda: s.traffic.requests and s.traffic.requests[0], what="a request")
         # The twin runs on while the test's injection travels (under load, as far as the pull): the request
         # names the step the executor was running when the press was observed.
+        seen = request.header.stamp_ns
         with s.traffic.cond:
-            running = next(e for e in reversed(s.traffic.expected) if e.header.stamp_ns <= request.header.stamp_ns)
+            running = next(e for e in reversed(s.traffic.expected) if e.header.stamp_ns <= seen)
         assert request.plan_id == plan_id and request.step_id == running.step_id != "", (request, running)
         assert "paused" in health(s).reason
         inject(s, SetEStop(pressed=False))
