@@ -2,9 +2,9 @@
 
 * ``success.png``: success rate per scenario, a bar per mode, with its Wilson
   95% interval;
-* ``latency.png``: detection and reaction latency, sim and wall time, per
-  scenario, in reactive mode (box plots, the points over them), with the 50 ms
-  detection target;
+* ``latency.png``: detection (first violating sample -> trigger), injection
+  (effect -> trigger) and reaction latency, sim and wall time, per scenario, in
+  reactive mode (box plots, the points over them), with the 50 ms detection target;
 * ``policies.png``: reaction requests per policy level and scenario, per mode
   that reacted;
 * ``completion.png``: sim time to the plan's end per scenario and mode (episodes that succeeded);
@@ -70,8 +70,8 @@ def _boxes(ax: Axes, groups: list[list[float]], labels: list[str], title: str) -
 
 def _latency(records: Sequence[Record], scenarios: list[str], path: Path) -> Path:
     per = latency_values(records, "reactive")
-    fig = Figure(figsize=(max(7.0, 1.5 * len(scenarios)), 6.0), layout="constrained")
-    axes = fig.subplots(2, 2)
+    fig = Figure(figsize=(max(7.0, 1.5 * len(scenarios)), 9.0), layout="constrained")
+    axes = fig.subplots(3, 2)
     for ax, name in zip(axes.flat, LATENCIES, strict=True):
         groups = [[v * 1e3 for v in per.get(s, {}).get(name, [])] for s in scenarios]
         what, clock = name.removesuffix("_s").split("_")
@@ -80,7 +80,10 @@ def _latency(records: Sequence[Record], scenarios: list[str], path: Path) -> Pat
         if name == "detection_sim_s":
             ax.axhline(DETECTION_P95_S * 1e3, color="red", lw=0.8, ls="--", label="p95 target")
             ax.legend(fontsize="small")
-    fig.suptitle("reactive mode: effect -> first trigger (detection), trigger -> plan updated (reaction)")
+    fig.suptitle(
+        "reactive mode: first violating sample -> trigger (detection), effect -> trigger (injection), "
+        "trigger -> plan updated (reaction)"
+    )
     return _save(fig, path)
 
 

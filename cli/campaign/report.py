@@ -14,7 +14,7 @@ from typing import Any
 from cli.campaign import lines
 from cli.campaign.figures import write_figures
 from cli.campaign.store import Record, Settings
-from cli.campaign.summary import summarise
+from cli.campaign.summary import LATENCIES, summarise
 from common.messages.reactivity import POLICIES
 
 __all__ = ["REPORT_FILE", "markdown", "write_report"]
@@ -59,10 +59,14 @@ def _latency(summary: dict[str, Any]) -> list[str]:
     out = [
         "## Latency (ms; median / p95, over the perturbations that triggered an RT)",
         "",
-        "Detection: from a perturbation's effect (the injection applied; for a release force, the plug "
-        "leaving its socket) to the first trigger after it. Reaction: from that trigger to the updated "
-        "plan executing (an update applied, the next step event, or the arms held). In open_loop the "
-        "executor acts on no reaction: a reaction latency there is the plan getting to its next step anyway.",
+        "Each perturbation is timed at the first trigger after its effect (the injection applied; for a "
+        "release force, the plug leaving its socket). Detection: the monitor's own latency, from the first "
+        "observed sample that violated its assumption (the start of its debounce run) to the trigger. "
+        "Injection: from the effect to that trigger, which adds the time the deviation took to grow past the "
+        "tolerance (a coaster sliding) or to come under a monitor (an offset in the hand before the grasp's "
+        "tolerance applies). Reaction: from the trigger to the updated plan executing (an update applied, "
+        "the next step event, or the arms held). In open_loop the executor acts on no reaction: a reaction "
+        "latency there is the plan getting to its next step anyway.",
         "",
     ]
     for mode, figures in summary["latency"].items():
@@ -74,15 +78,25 @@ def _latency(summary: dict[str, Any]) -> list[str]:
             f"**{mode}**: {figures['detected']} of {figures['perturbations']} perturbations triggered an RT.",
             "",
             *_table(
-                ["scenario", "n", "detection sim", "detection wall", "reaction sim", "reaction wall"], rows
+                [
+                    "scenario",
+                    "n",
+                    "detection sim",
+                    "detection wall",
+                    "injection sim",
+                    "injection wall",
+                    "reaction sim",
+                    "reaction wall",
+                ],
+                rows,
             ),
         ]
     return [*out, "![latency](latency.png)", ""]
 
 
 def _latency_cells(figures: dict[str, dict[str, Any]]) -> list[str]:
-    cells = [str(figures["detection_sim_s"]["n"])]
-    for name in ("detection_sim_s", "detection_wall_s", "reaction_sim_s", "reaction_wall_s"):
+    cells = [str(figures["injection_sim_s"]["n"])]
+    for name in LATENCIES:
         f = figures[name]
         cells.append(f"{_ms(f['median'])} / {_ms(f['p95'])}" if f["n"] else "-")
     return cells

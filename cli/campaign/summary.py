@@ -39,7 +39,16 @@ __all__ = [
 REACTIVE_MIN = 0.95
 OPEN_LOOP_MAX = 0.40
 DETECTION_P95_S = 0.050
-LATENCIES = ("detection_sim_s", "detection_wall_s", "reaction_sim_s", "reaction_wall_s")
+LATENCIES = (
+    "detection_sim_s",
+    "detection_wall_s",
+    "injection_sim_s",
+    "injection_wall_s",
+    "reaction_sim_s",
+    "reaction_wall_s",
+)
+"""Each perturbation's latencies (:class:`cli.scenario.result.Latency`): the target is the monitors' own
+(detection, from the first violating sample); injection -> trigger is shown beside it."""
 _STEP_COMPLETE = "step.complete"
 
 
@@ -295,7 +304,7 @@ def _false_target(controls: dict[str, Any]) -> dict[str, str]:
 def _detection_target(reactive: dict[str, Any] | None) -> dict[str, str]:
     target = f"detection latency p95 <= {DETECTION_P95_S * 1e3:.0f} ms sim time (reactive)"
     figures = reactive["all"]["detection_sim_s"] if reactive else {"n": 0}
-    if not figures["n"]:
+    if not figures["n"] or reactive is None:
         return {
             "target": target,
             "status": "not applicable",
@@ -303,7 +312,16 @@ def _detection_target(reactive: dict[str, Any] | None) -> dict[str, str]:
         }
     ok = figures["p95"] <= DETECTION_P95_S
     p95, median = figures["p95"] * 1e3, figures["median"] * 1e3
-    detail = f"p95 {p95:.0f} ms, median {median:.0f} ms over {figures['n']} detections"
+    detail = (
+        f"p95 {p95:.0f} ms, median {median:.0f} ms over {figures['n']} detections "
+        "(first violating sample -> trigger)"
+    )
+    injection = reactive["all"]["injection_sim_s"]
+    if injection["n"]:
+        detail += (
+            f"; injection -> trigger p95 {injection['p95'] * 1e3:.0f} ms, "
+            f"median {injection['median'] * 1e3:.0f} ms (the deviation growing past the tolerance included)"
+        )
     return {"target": target, "status": "PASS" if ok else "FAIL", "detail": detail}
 
 

@@ -3,11 +3,13 @@
 Fed the episode's traffic with each message's arrival wall time
 (:meth:`ReactionTracker.handle`) and told when each perturbation took effect
 (:meth:`ReactionTracker.effect`). A trigger is attributed to the latest
-effect before it; an effect's detection latency runs to the first trigger in
-its interval, the reaction latency from that trigger to the updated plan
-executing: the executor's update result ``applied`` (geom.* / symb.*), the
-step event that follows (step.complete), or the first expected state holding
-the arms (exec.halt, teleop.error).
+effect before it: the first trigger in an effect's interval is timed from the
+first observed sample its monitor saw violated (detection, the event's
+``since_ns``) and from the effect (injection), and the reaction latency from
+that trigger to the updated plan executing: the executor's update result
+``applied`` (geom.* / symb.*), the step event that follows (step.complete), or
+the first expected state holding the arms (exec.halt, teleop.error). Wall
+times are arrival times; an observed sample's is kept for the detection's.
 """
 
 from __future__ import annotations
@@ -20,6 +22,7 @@ import msgspec
 from cli.scenario.result import Latency, Reaction, Reactions
 from common.messages import (
     ExpectedState,
+    ObservedState,
     PlanEvent,
     PlanUpdateResult,
     PolicyResult,
@@ -60,12 +63,17 @@ class ReactionTracker:
     def __init__(self) -> None:
         self._seen: list[_Seen] = []
         self._effects: list[_Effect] = []
+        self._observed_wall: dict[int, int] = {}
+        """Sim stamp of each observed state -> its arrival wall time."""
 
     def effect(self, name: str, sim_ns: int, wall_ns: int) -> None:
         """Perturbation ``name`` took effect at ``sim_ns`` (seen at ``wall_ns``)."""
         self._effects.append(_Effect(name, sim_ns, wall_ns))
 
     def handle(self, msg: msgspec.Struct, wall_ns: int) -> None:
+        if isinstance(msg, ObservedState):
+            self._observed_wall.setdefault(msg.header.stamp_ns, wall_ns)
+            return
         if isinstance(msg, ExpectedState) and not msg.holding:
             return
         if isinstance(
@@ -153,15 +161,19 @@ class ReactionTracker:
             None,
         )
         done = self._reacted(request) if request is not None else None
+        since = event.since_ns
+        since_wall = self._observed_wall.get(since) if since is not None else None
         return Latency(
             perturbation=effect.name,
             rt=rt,
             policy=request.msg.policy if request is not None else (event.policy or ""),
-            detection_sim_s=(trigger.sim_ns - effect.sim_ns) / 1e9,
-            detection_wall_s=(trigger.wall_ns - effect.wall_ns) / 1e9,
+            detection_sim_s=(trigger.sim_ns - since) / 1e9 if since is not None else None,
+            detection_wall_s=(trigger.wall_ns - since_wall) / 1e9 if since_wall is not None else None,
             reaction_sim_s=(done.sim_ns - trigger.sim_ns) / 1e9 if done else None,
             reaction_wall_s=(done.wall_ns - min(trigger.wall_ns, request.wall_ns)) / 1e9 if done else None,
             reacted_by=_describe(done.msg) if done else "",
+            injection_sim_s=(trigger.sim_ns - effect.sim_ns) / 1e9,
+            injection_wall_s=(trigger.wall_ns - effect.wall_ns) / 1e9,
         )
 
     def _reacted(self, request: _Seen) -> _Seen | None:

@@ -65,9 +65,15 @@ class Reactions(msgspec.Struct, frozen=True):
 
 
 class Latency(msgspec.Struct, frozen=True):
-    """From a perturbation's effect to the first trigger after it (detection), and from that
-    trigger to the updated plan executing (reaction: an update applied, the next step, or the hold
-    of a halt); None where it did not happen."""
+    """The first trigger after a perturbation's effect, timed three ways; None where it did not happen.
+
+    ``detection``: the monitor's own latency, from the first observed sample that violated its
+    assumption (the start of its debounce run) to the trigger. ``injection``: from the effect to that
+    trigger, which adds what the deviation took to grow past the tolerance (a coaster sliding for
+    0.3 s) and to come under a monitor at all (an offset that an activation or a tighter tolerance
+    only covers later). ``reaction``: from the trigger to the updated plan executing (an update
+    applied, the next step, or the hold of a halt).
+    """
 
     perturbation: str
     rt: str = ""
@@ -77,6 +83,8 @@ class Latency(msgspec.Struct, frozen=True):
     reaction_sim_s: float | None = None
     reaction_wall_s: float | None = None
     reacted_by: str = ""
+    injection_sim_s: float | None = None
+    injection_wall_s: float | None = None
 
 
 class PlanEnd(msgspec.Struct, frozen=True):

@@ -54,6 +54,10 @@ class Trigger(msgspec.Struct, frozen=True):
     hand, expected is where the planned grasp puts it in the hand as observed).
     ``policy`` is the rung of this monitor's own ladder it asked for, which may
     be below the request's policy when a more severe trigger won the selection.
+    ``since_ns`` is the sim time of the first observed sample of the violation
+    that fired it (the start of its debounce run): ``stamp_ns - since_ns`` is the
+    monitor's own detection latency, whatever the deviation took to grow past
+    the tolerance. None for a trigger that is no violation (an explicit RT's timeout).
     """
 
     rt: str
@@ -68,6 +72,7 @@ class Trigger(msgspec.Struct, frozen=True):
     observed: dict[str, Pose] = {}
     expected: dict[str, Pose] = {}
     parameters: dict[str, Finite] = {}
+    since_ns: NonNegInt | None = None
 
 
 class ReactionRequest(msgspec.Struct, frozen=True):
@@ -160,6 +165,9 @@ class ReactionEvent(msgspec.Struct, frozen=True):
     timed out.
 
     ``monitors`` are the monitor ids concerned; ``detail`` says why in words.
+    ``since_ns`` (``triggered`` only) is its trigger's: the first observed sample
+    of the violation, so an observer of the events alone can time the monitor
+    (a trigger merged into a pending request reaches no request of its own).
     """
 
     header: Header
@@ -169,3 +177,4 @@ class ReactionEvent(msgspec.Struct, frozen=True):
     monitors: list[str] = []
     detail: str = ""
     attempt: NonNegInt = 0
+    since_ns: NonNegInt | None = None

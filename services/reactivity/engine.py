@@ -58,12 +58,17 @@ Out = list[msgspec.Struct]
 class EngineConfig(NamedTuple):
     """``selection_window_s``: how long triggers count as "together" (sim time);
     ``reply_timeout_s``: how long a planner policy waits for an answer (sim time);
-    ``status_period_s``: how often the status is due without a change (sim time)."""
+    ``status_period_s``: how often the status is due without a change (sim time);
+    ``settle_speed_m_s``: an object observed faster than this between two samples is still on its way
+    (the twin's 1 mm of noise a sample reads as 0.2 to 0.6 m/s at 100 Hz), and a selection naming it
+    waits until it is not, for at most ``settle_s`` (see :mod:`services.reactivity.selection`)."""
 
     robot: str = "sim"
     selection_window_s: float = 0.01
     reply_timeout_s: float = 10.0
     status_period_s: float = 0.25
+    settle_speed_m_s: float = 1.0
+    settle_s: float = 0.5
 
 
 def _finite(x: float) -> float:
@@ -105,7 +110,9 @@ class Engine:
         config = self.config
         self.activation = Activation(self.library.rts)
         self.banks: dict[type[MonitorFunction], Bank] = {}
-        self.selector = Selector(config.selection_window_s)
+        self.selector = Selector(config.selection_window_s, config.settle_s)
+        self._positions: tuple[int, dict[str, tuple[float, float, float]]] = (0, {})
+        self._moving: frozenset[str] = frozenset()
         self.reactions = Reactions(config.robot, config.reply_timeout_s)
         self.verdicts: dict[str, DetectorVerdict] = {}
         self._views = ViewCache()
@@ -124,6 +131,7 @@ class Engine:
             if self.expected.header.stamp_ns > now:  # the last episode's plan, not this one's
                 self.expected = ExpectedState(header=self._header_at(now))
         self.now_ns = now
+        self._moving = self._moved(obs)
         snap = Snapshot(
             obs, self.expected, self._views.views(obs, self.expected), self.verdicts, self._tables
         )
@@ -215,6 +223,7 @@ class Engine:
         self._changed = True
         ctx = bank.context(snap, row)
         value, threshold = bank.reading(row)
+        since = int(bank.since_ns[row])
         trigger = Trigger(
             rt=inst.rt.name,
             monitor_id=inst.id,
@@ -227,11 +236,19 @@ class Engine:
             observed=ctx.observed,
             expected=ctx.expected,
             parameters={k: _finite(v) for k, v in inst.params.values.items()},
+            since_ns=since,
         )
         ladder = tuple(inst.rt.template.reaction.trigger)
         policy = ladder[0] if ladder else None
         out.append(
-            ReactionEvent(self._header(), "triggered", policy=policy, monitors=[inst.id], detail=ctx.detail)
+            ReactionEvent(
+                self._header(),
+                "triggered",
+                policy=policy,
+                monitors=[inst.id],
+                detail=ctx.detail,
+                since_ns=since,
+            )
         )
         return Rung(inst.id, ladder, 0, trigger) if ladder else None
 
@@ -274,8 +291,19 @@ class Engine:
             rungs.append(rung)
         return rungs
 
+    def _moved(self, obs: ObservedState) -> frozenset[str]:
+        """The objects observed faster than ``settle_speed_m_s`` since the last sample."""
+        now = obs.header.stamp_ns
+        positions = {n: (p.position.x, p.position.y, p.position.z) for n, p in obs.objects.items()}
+        last_ns, last = self._positions
+        self._positions = (now, positions)
+        if now <= last_ns:
+            return frozenset()
+        reach = self.config.settle_speed_m_s * (now - last_ns) / 1e9
+        return frozenset(n for n, p in positions.items() if n in last and math.dist(p, last[n]) > reach)
+
     def _select(self, rungs: list[Rung], out: Out) -> None:
-        batch = self.selector.offer(rungs, self.now_ns)
+        batch = self.selector.offer(rungs, self.now_ns, self._moving)
         if batch:
             self._apply(self.reactions.select(batch, self.expected, self.now_ns), out)
 

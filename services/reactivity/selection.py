@@ -5,6 +5,13 @@ sample at least ``window_s`` later the window closes and everything offered
 in it goes out as *one* request of the highest policy, carrying every
 trigger (two deviating objects: one geometric replan that knows both).
 ``exec.halt`` does not wait: it closes the window on the sample that shows it.
+
+A window whose triggers name an object that is still moving fast (the caller
+says which are) stays open until it stops, for at most ``settle_s``: a
+reaction planned against a pose the object is only passing through (a coaster
+flung 0.37 m in 0.1 s, seen 0.2 m along) answers a world that is gone by the
+time it runs, and may find no plan where the final pose has one. The
+triggers keep their stamps: what waits is the request, not the detection.
 """
 
 from __future__ import annotations
@@ -57,20 +64,25 @@ def highest(rungs: Iterable[Rung]) -> str:
 class Selector:
     """Collects triggers over a sim-time window; hands back the batch when it closes."""
 
-    def __init__(self, window_s: float) -> None:
+    def __init__(self, window_s: float, settle_s: float = 0.0) -> None:
         self.window_ns = round(window_s * 1e9)
+        self.settle_ns = round(settle_s * 1e9)
         self._batch: list[Rung] = []
         self._opened_ns = 0
 
-    def offer(self, rungs: list[Rung], now_ns: int) -> list[Rung]:
-        """Add this sample's triggers; return the batch if the window closes now, else []."""
+    def offer(self, rungs: list[Rung], now_ns: int, moving: frozenset[str] = frozenset()) -> list[Rung]:
+        """Add this sample's triggers; return the batch if the window closes now, else [].
+
+        ``moving``: the objects observed moving fast on this sample."""
         if rungs and not self._batch:
             self._opened_ns = now_ns
         self._batch += rungs
         if not self._batch:
             return []
         halting = any(r.policy == HALT for r in rungs)
-        if halting or now_ns - self._opened_ns >= self.window_ns:
+        waited = now_ns - self._opened_ns
+        settling = waited < self.settle_ns and any(_names(r.trigger) & moving for r in self._batch)
+        if halting or (waited >= self.window_ns and not settling):
             batch, self._batch = self._batch, []
             return batch
         return []
@@ -78,3 +90,8 @@ class Selector:
     def drop(self, monitor_ids: set[str]) -> None:
         """Forget triggers of monitors that went away before the window closed."""
         self._batch = [r for r in self._batch if r.monitor_id not in monitor_ids]
+
+
+def _names(trigger: Trigger) -> set[str]:
+    """The objects a trigger states a pose of."""
+    return {*trigger.observed, *trigger.offsets}

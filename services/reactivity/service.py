@@ -69,6 +69,8 @@ class ReactivityConfig(ServiceConfig, kw_only=True, forbid_unknown_fields=True):
     selection_window_s: Annotated[float, msgspec.Meta(ge=0, le=10)] = 0.01
     reply_timeout_s: Annotated[float, msgspec.Meta(gt=0, le=3600)] = 10.0
     status_period_s: Annotated[float, msgspec.Meta(gt=0, le=60)] = 0.25
+    settle_speed_m_s: Annotated[float, msgspec.Meta(gt=0, le=100)] = 1.0
+    settle_s: Annotated[float, msgspec.Meta(ge=0, le=10)] = 0.5
 
 
 def load(config: ReactivityConfig) -> Library:
@@ -104,7 +106,14 @@ class ReactivityService(Service[ReactivityConfig]):
         self.library = load(cfg)
         self.engine = Engine(
             self.library,
-            EngineConfig(cfg.robot, cfg.selection_window_s, cfg.reply_timeout_s, cfg.status_period_s),
+            EngineConfig(
+                cfg.robot,
+                cfg.selection_window_s,
+                cfg.reply_timeout_s,
+                cfg.status_period_s,
+                cfg.settle_speed_m_s,
+                cfg.settle_s,
+            ),
         )
         pubs = [self.bus.publisher(t) for t in (REACTION, REACTION_EVENT, MONITOR_STATUS)]
         self._publishers: dict[type, Publisher] = {p.topic.type: p for p in pubs}

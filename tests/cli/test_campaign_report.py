@@ -79,6 +79,8 @@ def _pour(mode: str, index: int, success: bool, detection_s: float = 0.03) -> Re
                 policy="geom.adapt",
                 detection_sim_s=detection_s if reacting else None,
                 detection_wall_s=0.02 if reacting else None,
+                injection_sim_s=detection_s + 0.3 if reacting else None,
+                injection_wall_s=0.1 if reacting else None,
                 reaction_sim_s=0.16 if reacting else None,
                 reaction_wall_s=0.2 if reacting else None,
             )
@@ -165,7 +167,8 @@ def test_the_targets_pass_or_fail_on_the_numbers():
         targets["zero"]["status"] == "PASS"
         and targets["zero"]["detail"] == "0 false, 2 nominal in 2 controls"
     )
-    assert targets["detection"]["status"] == "PASS"
+    assert targets["detection"]["status"] == "PASS", "the monitors' own latency, not effect -> trigger"
+    assert "injection -> trigger p95 330 ms" in targets["detection"]["detail"]
     slow = {t["target"].split()[0]: t for t in summarise(_campaign(0.2), SETTINGS, LINES)["targets"]}
     assert slow["detection"]["status"] == "FAIL" and slow["detection"]["detail"].startswith("p95 200 ms")
     bare = summarise([], SETTINGS, LINES)["targets"]
@@ -177,6 +180,8 @@ def test_latencies_policies_completion_and_cpu_are_summed_from_the_episodes():
     reactive = summary["latency"]["reactive"]
     assert (reactive["perturbations"], reactive["detected"]) == (4, 4)
     assert reactive["all"]["reaction_sim_s"]["median"] == 0.16
+    assert reactive["all"]["detection_sim_s"]["median"] == 0.03
+    assert reactive["all"]["injection_sim_s"]["median"] == pytest.approx(0.33)
     assert summary["latency"]["open_loop"]["detected"] == 0
     assert summary["policies"]["pour"]["reactive"]["geom.adapt"] == 4
     assert summary["policies"]["pour"]["open_loop"]["geom.adapt"] == 0

@@ -109,9 +109,10 @@ def test_a_plug_run_reports_success_the_reaction_and_its_latencies_from_the_rele
     script = _started("plug")
     script.observed(5000, CONNECTED)
     script.observed(5010)  # the plug left its socket: the release force took effect here
+    script.observed(5070)  # the first sample the monitor saw violated (its lag had dropped)
     trigger = Trigger("disconnect", MONITOR, policy="step.complete")
     script(
-        ReactionEvent(_h(5090), "triggered", policy="step.complete", monitors=[MONITOR]),
+        ReactionEvent(_h(5090), "triggered", policy="step.complete", monitors=[MONITOR], since_ns=5070 * MS),
         ReactionRequest(_h(5090), "rx1", "step.complete", "p1", 0, "a1", "a1.pull", triggers=[trigger]),
         StepEvent(_h(5100), "p1", 0, "a1", "a1.pull", "finished", "ended early: step.complete"),
     )
@@ -128,7 +129,9 @@ def test_a_plug_run_reports_success_the_reaction_and_its_latencies_from_the_rele
         "disconnect",
         "step.complete",
     )
-    assert latency.detection_sim_s == pytest.approx(0.08)
+    assert latency.detection_sim_s == pytest.approx(0.02), "from the first violating sample"
+    assert latency.detection_wall_s == pytest.approx(0.001), "that sample's arrival -> the trigger's"
+    assert latency.injection_sim_s == pytest.approx(0.08), "from the release"
     assert latency.reaction_sim_s == pytest.approx(0.01)
     assert latency.reacted_by == "step a1.pull finished"
     assert [j.ok for j in result.criteria] == [True]
@@ -213,7 +216,7 @@ def test_the_estop_fires_on_sim_time_and_its_reaction_is_the_hold():
     trigger = Trigger("estop", "estop()", policy="exec.halt")
     script(
         ReactionRequest(_h(2520), "rx1", "exec.halt", "p1", 0, triggers=[trigger]),
-        ReactionEvent(_h(2520), "triggered", policy="exec.halt", monitors=["estop()"]),
+        ReactionEvent(_h(2520), "triggered", policy="exec.halt", monitors=["estop()"], since_ns=2520 * MS),
         ExpectedState(_h(2530), plan_id="p1", holding=True),
     )
     (release,) = script.observed(4000)
@@ -221,7 +224,8 @@ def test_the_estop_fires_on_sim_time_and_its_reaction_is_the_hold():
     result = script.episode.result()
     press_latency = result.latency[0]
     assert press_latency.policy == "exec.halt" and press_latency.reacted_by == "arms held"
-    assert press_latency.detection_sim_s == pytest.approx(0.01)
+    assert press_latency.detection_sim_s == 0.0, "no debounce: the first sample showing it triggers"
+    assert press_latency.injection_sim_s == pytest.approx(0.01)
     assert press_latency.reaction_sim_s == pytest.approx(0.01)
 
 

@@ -20,7 +20,10 @@ parameters:
   default:
     position_m: 0.03
     orientation_rad: 0.35
-    debounce_s: 0.06
+    # 40 ms: the detection target is 50 ms from the first violating sample. The twin's default noise
+    # (1 mm per axis on the object and on the hand) never stays past a tolerance for that long: the
+    # no-perturbation controls of `rtamp campaign` show no trigger.
+    debounce_s: 0.04
   actions:
     pour:
       params: {position_m: 0.012, orientation_rad: 0.15}
@@ -32,5 +35,12 @@ parameters:
     place:
       params: {position_m: 0.025}
       args:
+        # The twin wants the bottle within 1 cm of the coaster's centre. A bottle grasped off-centre
+        # along the approach (its start pose seen up to 2 cm off) pivots between the finger pads as it
+        # is carried: its offset along the approach grows (9 to 12 mm in a carry, 12 to 20 mm by the
+        # release) and so does its tilt. The offset alone stays under 15 mm until too late (the place
+        # lands 12 mm off); the tilt passes 0.05 rad first (four times the noise of the observed
+        # in-hand orientation), and the correction takes both. A bottle let go tilted also lands on its
+        # edge and rocks: 3 mm at 0.03 rad, 11 mm at 0.09 rad.
         - match: {s: coaster}
-          params: {position_m: 0.015}
+          params: {position_m: 0.015, orientation_rad: 0.05}

@@ -12,7 +12,10 @@ parameters:
   default:
     position_m: 0.03
     orientation_rad: 0.5
-    debounce_s: 0.06
+    # 40 ms: the detection target is 50 ms from the first violating sample. The twin's default noise
+    # (1 mm per axis on the object and on the hand) never stays past a tolerance for that long: the
+    # no-perturbation controls of `rtamp campaign` show no trigger.
+    debounce_s: 0.04
   actions:
     pour:
       params: {position_m: 0.015}

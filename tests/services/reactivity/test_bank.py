@@ -9,7 +9,7 @@ from tests.services.reactivity.builders import MS, expected, observed
 from tests.services.reactivity.test_monitors import snapshot
 
 IN_HAND = load_library([BUILTIN_DIR]).rts["in_hand"]
-PICK = ("pick", {})  # position_m 0.03, debounce_s 0.06
+PICK = ("pick", {})  # position_m 0.03, debounce_s 0.04
 
 
 def _bank(*bindings: dict[str, str]) -> Bank:
@@ -27,8 +27,8 @@ def _fires(bank: Bank, t_ms: int, dx: float) -> bool:
 
 def test_a_deviation_fires_once_it_has_lasted_the_debounce_in_sim_time():
     bank = _bank(HELD)
-    assert [_fires(bank, t, 0.05) for t in (0, 20, 40, 59)] == [False] * 4
-    assert _fires(bank, 60, 0.05)
+    assert [_fires(bank, t, 0.05) for t in (0, 20, 39)] == [False] * 3
+    assert _fires(bank, 40, 0.05)
 
 
 def test_noise_that_clears_within_the_debounce_never_fires():
@@ -40,8 +40,8 @@ def test_noise_that_clears_within_the_debounce_never_fires():
 def test_hysteresis_keeps_the_timer_running_between_release_and_threshold():
     bank = _bank(HELD)
     assert not _fires(bank, 0, 0.05)
-    assert not _fires(bank, 30, 0.026)  # under the 0.03 tolerance, above 0.8 of it: not clear
-    assert _fires(bank, 60, 0.05)
+    assert not _fires(bank, 20, 0.026)  # under the 0.03 tolerance, above 0.8 of it: not clear
+    assert _fires(bank, 40, 0.05)
 
 
 def test_a_fired_instance_stays_disarmed_until_rearmed():
@@ -51,7 +51,7 @@ def test_a_fired_instance_stays_disarmed_until_rearmed():
     assert not any(_fires(bank, t, 0.05) for t in range(70, 300, 10))
     bank.rearm(bank.instances[0].id)
     assert not _fires(bank, 300, 0.05)
-    assert _fires(bank, 360, 0.05)
+    assert _fires(bank, 340, 0.05)
 
 
 def test_rebuilding_keeps_the_state_of_instances_that_stay():

@@ -2,9 +2,12 @@
 
 from __future__ import annotations
 
+import math
+
+import msgspec
 import pytest
 
-from common.messages import DetectorVerdict, Fact, Pose, Vec3
+from common.messages import DetectorVerdict, Fact, Pose, Quat, Vec3
 from tests.services.reactivity.builders import (
     MS,
     PERIOD_NS,
@@ -194,10 +197,10 @@ def test_a_pull_that_times_out_again_after_its_replan_climbs_the_ladder_until_on
 def test_estop_wins_over_everything_on_the_first_sample_that_shows_it():
     eng = engine()
     eng.handle(expected("pour"))
-    out = run(eng, samples(0, 7, container_dx=0.05))  # in_hand triggered at 60 ms: the window is open
+    out = run(eng, samples(0, 5, container_dx=0.05))  # in_hand triggered at 40 ms: the window is open
     assert requests(out) == [] and events(out, "triggered")
-    (req,) = requests(eng.handle(observed(7 * PERIOD_NS - 5 * MS, container_dx=0.05, estop=True)))
-    assert req.policy == "exec.halt" and req.header.stamp_ns == 65 * MS
+    (req,) = requests(eng.handle(observed(5 * PERIOD_NS - 5 * MS, container_dx=0.05, estop=True)))
+    assert req.policy == "exec.halt" and req.header.stamp_ns == 45 * MS
     assert {t.monitor_id for t in req.triggers} == {"estop()", IN_HAND}
 
 
@@ -274,3 +277,44 @@ def test_status_shows_each_instance_its_reading_and_where_its_parameters_came_fr
     assert info.value == pytest.approx(0.004) and info.threshold == pytest.approx(0.006)
     assert info.parameter_sources["position_m"] == "actions.pour.args[0]"
     assert info.bindings == {"object": "container", "hand": "right"}
+
+
+def test_a_trigger_carries_the_first_violating_sample_so_its_own_latency_is_the_debounce():
+    eng = engine()
+    eng.handle(expected("pick"))
+    calm = samples(0, 3)
+    out = run(eng, [*calm, *samples(3 * PERIOD_NS, 10, container_dx=0.05)])
+    (fired,) = events(out, "triggered")
+    (req,) = requests(out)
+    assert fired.since_ns == 30 * MS and fired.header.stamp_ns == 70 * MS, "40 ms of in_hand's debounce"
+    assert req.triggers[0].since_ns == 30 * MS and req.triggers[0].stamp_ns == 70 * MS
+
+
+def test_an_object_flung_aside_is_detected_on_the_way_and_reacted_to_where_it_stops():
+    eng = engine()
+    eng.handle(expected("pour"))
+    flung = [observed(i * PERIOD_NS, target_dx=0.02 * i) for i in range(10)]  # 2 m/s, to 0.18 m
+    out = run(eng, [*flung, *samples(10 * PERIOD_NS, 5, target_dx=0.18)])
+    (fired,) = events(out, "triggered")
+    (req,) = requests(out)
+    assert (fired.since_ns, fired.header.stamp_ns) == (PERIOD_NS, 5 * PERIOD_NS), "past 1.5 cm, 40 ms on"
+    assert req.header.stamp_ns == 10 * PERIOD_NS, "the request waits for the first sample it stands still"
+    assert req.triggers[0].offsets["target"].position.x == pytest.approx(0.10), "the detection's own pose"
+    assert req.triggers[0].stamp_ns == fired.header.stamp_ns
+
+
+def _tilted(t_ns: int, radians: float) -> object:
+    obs = observed(t_ns)
+    half = radians / 2
+    turned = Pose(
+        position=obs.objects["container"].position, orientation=Quat(math.cos(half), 0, math.sin(half), 0)
+    )
+    return msgspec.structs.replace(obs, objects={**obs.objects, "container": turned})
+
+
+@pytest.mark.parametrize(("support", "fires"), [("coaster", True), ("table", False)])
+def test_a_place_on_the_coaster_corrects_a_tilt_in_the_hand_that_a_place_elsewhere_lets_be(support, fires):
+    eng = engine()
+    eng.handle(expected("place", {"a": "right", "o": "container", "s": support}))
+    out = run(eng, [_tilted(i * PERIOD_NS, 0.07) for i in range(8)])
+    assert bool(requests(out)) is fires

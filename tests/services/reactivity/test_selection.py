@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from common.messages import Trigger
+from common.messages import Pose, Trigger
 from services.reactivity.selection import Rung, Selector, highest
 from tests.services.reactivity.builders import MS
 
@@ -47,3 +47,19 @@ def test_a_rung_climbs_its_own_ladder_then_falls_back_on_teleop():
     assert r.next("symb.replan").policy == "teleop.error"
     assert r.next("teleop.error") is None
     assert rung("b", "geom.adapt").next("symb.replan").policy == "teleop.error"
+
+
+def _about(mid: str, obj: str) -> Rung:
+    return Rung(mid, LADDER, 0, Trigger(rt="t", monitor_id=mid, offsets={obj: Pose()}))
+
+
+def test_a_window_naming_an_object_still_moving_fast_waits_until_it_stops_or_settle_s_ran_out():
+    sel = Selector(0.01, settle_s=0.1)
+    assert sel.offer([_about("a", "coaster")], 0, frozenset({"coaster"})) == []
+    assert sel.offer([], 30 * MS, frozenset({"coaster"})) == [], "still on its way"
+    assert [r.monitor_id for r in sel.offer([], 40 * MS, frozenset())] == ["a"]
+    sel.offer([_about("b", "coaster")], 100 * MS, frozenset({"coaster"}))
+    assert sel.offer([], 190 * MS, frozenset({"coaster"})) == []
+    assert [r.monitor_id for r in sel.offer([], 200 * MS, frozenset({"coaster"}))] == ["b"]
+    sel.offer([_about("c", "bottle")], 300 * MS, frozenset({"coaster"}))
+    assert len(sel.offer([], 310 * MS, frozenset({"coaster"}))) == 1, "another object moving: no wait"
