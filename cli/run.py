@@ -93,9 +93,10 @@ INPUTS: tuple[Topic, ...] = (
     MONITOR_STATUS,
 )
 OUTPUTS: tuple[Topic, ...] = (EPISODE, PLAN_REQUEST, INJECTION, OPERATOR_ANSWER)
-CLOCKED = ("executor", "reactivity", "planner")
+CLOCKED = ("executor", "reactivity", "planner", "detector")
 """The services a scenario's lockstep twin waits for each tick: the planner too, so sim time stands
-still while it plans and a seeded episode repeats whatever the machine's load."""
+still while it plans, and the detector, so its verdicts reach the executor and the RTs at the same
+sim time in every run: a seeded episode repeats whatever the machine's load."""
 STALL_S = 30.0
 """Wall seconds without an observed state (or in a phase that waits on one answer) before giving up."""
 PLANNING_S = 120.0
@@ -396,10 +397,12 @@ def show(result: RunResult) -> None:
 
 def _latency_table(result: RunResult) -> Table:
     table = Table(
-        title="latency: injection -> trigger (detection), trigger -> updated plan executing (reaction)",
+        title="latency: first violating sample -> trigger (detection), injection -> trigger, "
+        "trigger -> updated plan executing (reaction)",
         title_justify="left",
     )
-    for column in ("perturbation", "rt", "policy", "detection sim", "wall", "reaction sim", "wall", "by"):
+    columns = ("perturbation", "rt", "policy", "detection sim", "wall", "injection sim", "wall")
+    for column in (*columns, "reaction sim", "wall", "by"):
         table.add_column(column)
     for lat in result.latency:
         table.add_row(
@@ -408,6 +411,8 @@ def _latency_table(result: RunResult) -> Table:
             lat.policy or "-",
             _s(lat.detection_sim_s),
             _s(lat.detection_wall_s),
+            _s(lat.injection_sim_s),
+            _s(lat.injection_wall_s),
             _s(lat.reaction_sim_s),
             _s(lat.reaction_wall_s),
             lat.reacted_by or "-",

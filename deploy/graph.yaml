@@ -28,7 +28,8 @@ processes:
   twin:
     command: $python -m services.twin
     subscribes: [executor/joint_command, executor/gripper_command, operator/injection,
-                 operator/episode, executor/tick_ack, reactivity/tick_ack, planner/tick_ack]
+                 operator/episode, executor/tick_ack, reactivity/tick_ack, planner/tick_ack,
+                 detector/tick_ack]
     publishes:
       - twin/observed: ObservedState
       - twin/world: WorldDescription
@@ -51,7 +52,8 @@ processes:
   executor:
     command: $python -m services.executor
     subscribes: [planner/plan, planner/plan_failure, planner/update, planner/policy_result, twin/observed,
-                 twin/world, twin/command_result, reactivity/reaction, reactivity/event, operator/answer]
+                 twin/world, twin/command_result, reactivity/reaction, reactivity/event, operator/answer,
+                 detector/verdict]
     publishes:
       - executor/joint_command: JointTrajectorySegment
       - executor/gripper_command: GripperCommand
@@ -76,9 +78,11 @@ processes:
 
   detector:
     command: $python -m services.detector
-    subscribes: [twin/observed, executor/step_event]
+    subscribes: [planner/plan, planner/update, twin/observed, executor/expected, executor/step_event,
+                 executor/plan_event]
     publishes:
       - detector/verdict: DetectorVerdict
+      - detector/tick_ack: TickAck
 
 external:
   operator:

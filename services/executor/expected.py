@@ -13,7 +13,7 @@ import msgspec
 
 from common.messages import Action, ExpectedState, Header, InHand, Plan, Pose, Step
 
-__all__ = ["for_plan", "for_step", "hand_of", "idle", "stamped"]
+__all__ = ["after_action", "for_plan", "for_step", "hand_of", "idle", "stamped"]
 
 _NO_HEADER = Header(robot="", seq=0, stamp_ns=0)
 
@@ -48,6 +48,13 @@ def for_step(plan: Plan, action: Action, step: Step, holders: Mapping[str, str],
         facts=list(step.expected_facts),
         mode=mode,
     )
+
+
+def after_action(last_step: ExpectedState) -> ExpectedState:
+    """An action's last step finished and the next action waits (for the detector's verdict on this
+    one): the action is still reported, with what its last step left expected, but no step runs, so the
+    detector ends the action's last execution here and an RT reads the verdict on the action."""
+    return msgspec.structs.replace(last_step, step_id="", step_kind="")
 
 
 def stamped(

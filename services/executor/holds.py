@@ -2,8 +2,10 @@
 
 Reasons are keyed: ``halt:<request>`` (a latched ``exec.halt``), ``operator``
 (paused for an answer), ``pending`` (a ``geom.replan``/``symb.replan`` in
-flight), ``replan`` (waiting for a new plan), ``reactivity`` and ``twin`` (the
-fail-safe). The first three kinds belong to a plan and go with it.
+flight), ``replan`` (waiting for a new plan), ``verdict`` (waiting for the
+detector's verdict on the action just finished, or for the reaction to a
+failed one), ``reactivity`` and ``twin`` (the fail-safe). ``pending``,
+``replan``, ``operator`` and ``verdict`` belong to a plan and go with it.
 """
 
 from __future__ import annotations
@@ -12,7 +14,7 @@ from services.executor.config import State
 
 __all__ = ["PLAN_HOLDS", "Holds"]
 
-PLAN_HOLDS = ("pending", "replan", "operator")
+PLAN_HOLDS = ("pending", "replan", "operator", "verdict")
 """Hold reasons that end with the plan they were for."""
 
 

@@ -11,13 +11,21 @@ The arms are either *playing* the running step or *held*: a hold is a
 constant segment at the position commanded at that instant, and it lasts while
 any hold reason stands (a pending ``geom.replan``/``symb.replan``, a latched
 ``exec.halt``, an operator pause, a lost reactivity service or twin, a
-``between_steps`` replan). When the last reason goes, the step carries on from
-where its clock stopped, joined from the held position
-(:mod:`services.executor.joins`). See the contract in ``README.md``.
+``between_steps`` replan, the wait for a detector verdict). When the last reason
+goes, the step carries on from where its clock stopped, joined from the held
+position (:mod:`services.executor.joins`). See the contract in ``README.md``.
+
+With ``verdicts: wait`` the arms hold after each action's last step until the
+detector's final verdict on the action (:mod:`services.executor.verdicts`);
+meanwhile the expected state still reports the action, with no step running
+(:func:`~services.executor.expected.after_action`), so an ``action_success``
+RT sees the verdict of the action just finished, and a reaction's plan update
+replaces that action.
 """
 
 from __future__ import annotations
 
+import logging
 from collections.abc import Callable, Iterable
 from dataclasses import dataclass
 from typing import Any
@@ -27,6 +35,7 @@ import msgspec
 from common.messages import (
     Action,
     CommandResult,
+    DetectorVerdict,
     ExpectedState,
     GripperCommand,
     Header,
@@ -50,19 +59,20 @@ from common.messages import (
 )
 from common.messages.reactivity import ReactionEvent
 from common.robot import Kinematics
-from services.executor import expected
+from services.executor import expected, verdicts
 from services.executor.command import ArmCommands
 from services.executor.config import Mode, RunnerConfig, RunnerStatus, State
 from services.executor.errors import PlanRejected, UpdateRefused
 from services.executor.holds import Holds
 from services.executor.joins import Playback
 from services.executor.preconditions import Tolerances, mismatch
-from services.executor.splice import splice
+from services.executor.splice import Spliced, splice
 from services.executor.validation import RobotLimits, check_plan, check_unique_ids, check_update_actions
 
 __all__ = ["NO_REACTIVITY", "NO_TWIN", "Mode", "Runner", "RunnerConfig", "RunnerStatus", "State"]
 
 Out = list[msgspec.Struct]
+log = logging.getLogger(__name__)
 
 NO_REACTIVITY = "reactivity is not alive: no motion without its monitors"
 NO_TWIN = "the twin is not alive: nothing is commanded until it is back"
@@ -81,6 +91,17 @@ class _Running:
     playback: Playback | None = None
     end_ns: int = 0
     gripper_sent: bool = False
+
+
+@dataclass
+class _Awaiting:
+    """``verdicts: wait``: the action whose last step ``done`` finished at ``since_ns``, held for its
+    verdict; ``failed`` is a failed verdict being reacted on (``on_failed_verdict: react``), since
+    ``since_ns``."""
+
+    done: _Running
+    since_ns: int
+    failed: DetectorVerdict | None = None
 
 
 class Runner:
@@ -109,6 +130,8 @@ class Runner:
         self._plan: Plan | None = None
         self._next: Plan | None = None
         self._step: _Running | None = None
+        self._awaiting: _Awaiting | None = None
+        self._no_model = False
         self._blocked: int | None = None
         self._ended: tuple[State, str] | None = None
         self._holds = Holds()
@@ -136,6 +159,7 @@ class Runner:
             WorldDescription: self._on_world,
             CommandResult: self._on_command_result,
             PlanFailure: self._on_plan_failure,
+            DetectorVerdict: self._on_verdict,
         }
 
     # -- the interface ----------------------------------------------------------------------------
@@ -173,11 +197,18 @@ class Runner:
 
     @property
     def status(self) -> RunnerStatus:
-        plan, step = self._plan, self._step
+        plan, step = self._plan, self._cursor()
         ids = (plan.plan_id, plan.revision) if plan else ("", 0)
         where = (step.action.id, step.step.id) if step else ("", "")
         state, why = self._state()
         return RunnerStatus(state, why, *ids, *where, self._operator)
+
+    def _cursor(self) -> _Running | None:
+        """The step execution is at: the running one, else the last step of the action held for its
+        verdict (where a reaction, an update or an operator's answer is taken)."""
+        if self._step is not None:
+            return self._step
+        return self._awaiting.done if self._awaiting is not None else None
 
     def _state(self) -> tuple[State, str]:
         if self._ended is not None:
@@ -291,6 +322,7 @@ class Runner:
         if self._next is not None:
             self._start_plan(self._next)
         self._check_timeouts()
+        self._check_verdict_timeout()
         self._advance()
         self._out.append(self._expected())
 
@@ -378,6 +410,7 @@ class Runner:
         self._next = plan
 
     def _preempt(self, reason: str) -> None:
+        self._awaiting = None
         running = self._step
         if running is not None:
             self._step_event("preempted", reason)
@@ -387,6 +420,7 @@ class Runner:
     def _start_plan(self, plan: Plan) -> None:
         self._next = None
         self._plan, self._ended, self._step, self._blocked = plan, None, None, None
+        self._awaiting = None
         self._pending = self._replan = self._operator = None
         self._holds.forget_plan()
         self._holders, self._tried, self._sent, self._stale = {}, [], set(), {}
@@ -428,6 +462,10 @@ class Runner:
     def _next_step(self, done: _Running) -> None:
         if done.step_index + 1 < len(done.action.steps):
             self._begin_step(done.action_index, done.step_index + 1)
+        elif self.config.verdicts == "wait":
+            self._awaiting = _Awaiting(done, self._now)
+            self._template = expected.after_action(self._template)
+            self._hold("verdict", verdicts.waiting(done.action))
         else:
             self._begin_action(done.action_index + 1)
 
@@ -437,6 +475,7 @@ class Runner:
 
     def _end(self, state: State, why: str) -> None:
         self._step, self._blocked, self._ended = None, None, (state, why)
+        self._awaiting = None
         self._pending = self._replan = self._operator = None
         self._holds.forget_plan()
         self._template = expected.for_plan(self._plan, self.config.mode)
@@ -470,12 +509,12 @@ class Runner:
         if request.policy == "exec.halt":
             self._hold(f"halt:{request.request_id}", f"halted by exec.halt ({request.request_id})")
             return
-        plan, running = self._plan, self._step
+        plan, running = self._plan, self._cursor()
         if plan is None or self._ended is not None:
             return
         if (request.plan_id, request.revision) != (plan.plan_id, plan.revision):
             return
-        if running is not None and request.step_id == running.step.id:
+        if running is not None and request.step_id == self._template.step_id:
             self._tried.append(request.policy)
         if request.supersedes:
             self._stale[request.supersedes] = f"its request was superseded by {request.request_id}"
@@ -515,7 +554,7 @@ class Runner:
             self._not_applicable = f"{result.policy} was not applicable: {result.reason}"
 
     def _ask_operator(self, what: str) -> None:
-        plan, running = self._plan, self._step
+        plan, running = self._plan, self._cursor()
         request = OperatorRequest(
             self._header(),
             self._new_id("op"),
@@ -538,7 +577,9 @@ class Runner:
             self._plan_event(self._plan, "aborted", f"the operator aborted at {answer.request_id}")
             self._end("aborted", f"aborted by the operator ({answer.request_id})")
             return
-        if answer.decision == "skip":
+        if self._awaiting is not None:  # the operator judged the held action: the next one starts
+            self._proceed()
+        elif answer.decision == "skip":
             self._skip_action()
         elif self._blocked is not None:
             self._begin_action(self._blocked, checked=True)
@@ -579,19 +620,26 @@ class Runner:
                 f"in {self.config.mode} mode plans run as they were made: updates answer reactions, "
                 "which only reactive mode takes"
             )
-        running = self._step
+        running = self._cursor()
         if self._plan is None or self._ended is not None or running is None:
             raise UpdateRefused("no step of a plan is running")
         if update.request_id in self._stale:
             raise UpdateRefused(self._stale[update.request_id])
         check_update_actions(update, self._robot, self._objects)
-        result = splice(self._plan, update, running.action_index, running.step.id)
+        if self._awaiting is not None:
+            result = self._splice_held(update)
+        else:
+            result = splice(self._plan, update, running.action_index, running.step.id)
         check_unique_ids(result.plan.actions, f"plan {update.plan_id!r} revision {update.revision}")
         self._plan = result.plan
         if self._pending is not None:
             self._stale[self._pending.request_id] = f"revision {update.revision} was applied before it"
         self._pending = None
-        if result.continues:
+        if self._awaiting is not None:  # the held action is done: what the update brings starts afresh
+            self._awaiting = None
+            self._begin_step(result.action_index, result.step_index)
+            self._release("verdict")
+        elif result.continues:
             self._continue_as(result.action_index, result.step_index)
         else:
             self._step_event("preempted", f"replaced by revision {update.revision} ({update.policy})")
@@ -599,6 +647,17 @@ class Runner:
             self._step = None
             self._begin_step(result.action_index, result.step_index)
         self._release("pending")
+
+    def _splice_held(self, update: PlanUpdate) -> Spliced:
+        """An update while the arms hold after an action for its verdict: it replaces that action (the
+        request named the action, no step: its policy re-did it from its start or planned anew)."""
+        done = self._awaiting.done
+        if update.from_action != done.action.id:
+            raise UpdateRefused(
+                f"the executor holds after action {done.action.id!r} for its verdict; the update is "
+                f"from action {update.from_action!r}"
+            )
+        return splice(self._plan, update, done.action_index, update.from_step)
 
     def _continue_as(self, action_index: int, step_index: int) -> None:
         """The running step goes on as its version in the updated plan (from its start if it changed)."""
@@ -615,6 +674,51 @@ class Runner:
         self._step = running
         self._template = expected.for_step(self._plan, action, new, self._holders, self.config.mode)
         self._go()
+
+    # -- detector verdicts (verdicts: wait) ---------------------------------------------------------
+
+    def _on_verdict(self, verdict: DetectorVerdict) -> None:
+        if self.config.verdicts != "wait":
+            return
+        if verdict.available == self._no_model:  # the detector lost (or got) its model: said once
+            self._no_model = not verdict.available
+            if self._no_model:
+                log.warning(verdicts.NO_MODEL)
+        awaiting, plan = self._awaiting, self._plan
+        if awaiting is None or awaiting.failed is not None or self._operator is not None:
+            return
+        action = awaiting.done.action
+        if not verdicts.answers(verdict, plan.plan_id, action.id):
+            return
+        threshold = self.config.verdict_threshold
+        if not verdict.available or not verdicts.failed(verdict, threshold):
+            self._proceed()
+            return
+        why = verdicts.failure(verdict, action, threshold)
+        if self.config.on_failed_verdict == "stop":
+            self._plan_event(plan, "failed", why)
+            self._end("failed", why)
+            return
+        awaiting.failed, awaiting.since_ns = verdict, self._now
+        self._holds.add("verdict", f"{why}; holding for the reaction")
+
+    def _proceed(self) -> None:
+        """The held action is judged done: the next one starts (the plan ends after the last)."""
+        awaiting, self._awaiting = self._awaiting, None
+        self._begin_action(awaiting.done.action_index + 1)
+        self._release("verdict")
+
+    def _check_verdict_timeout(self) -> None:
+        """No verdict (or, after a failed one, no reaction) in time: an operator judges the action."""
+        awaiting = self._awaiting
+        if awaiting is None or self._operator is not None or self._pending is not None:
+            return
+        timeout_s = self.config.verdict_timeout_s
+        if self._now - awaiting.since_ns >= round(timeout_s * 1e9):
+            action = awaiting.done.action
+            self._ask_operator(
+                verdicts.overdue(action, awaiting.failed, timeout_s, self.config.verdict_threshold)
+            )
 
     def _on_command_result(self, result: CommandResult) -> None:
         if result.status != "refused" or result.command_id not in self._sent:

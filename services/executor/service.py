@@ -60,6 +60,7 @@ from common.topics import (
     REACTION_EVENT,
     STEP_EVENT,
     UPDATE_RESULT,
+    VERDICT,
     WORLD,
     tick_ack_topic,
 )
@@ -80,6 +81,7 @@ INPUTS = (
     REACTION_EVENT,
     POLICY_RESULT,
     OPERATOR_ANSWER,
+    VERDICT,
 )
 OUTPUTS = (
     EXPECTED,

@@ -213,6 +213,43 @@ def test_learned_failure_reads_the_verdict_of_the_running_action():
     assert m.violated.tolist() == [False, False]
 
 
+def _pour_verdict(**fields) -> DetectorVerdict:
+    base = {"plan_id": "p1", "action_id": "p1-a1", "action_name": "pour", "success": 0.1, "failure": 0.9}
+    return DetectorVerdict(header=header(0), **{**base, **fields})
+
+
+def test_learned_failure_reads_final_verdicts_and_labels_when_asked_and_skips_unavailable_ones():
+    states = [
+        ("verdict", {}),
+        ("final_verdict", {}),
+        ("verdict(pour, pour)", {}),
+        ("final_verdict(pour, transport)", {}),
+    ]
+    readings = {
+        "live pour": (_pour_verdict(final=False, label="pour"), [True, False, True, False]),
+        "final transport": (_pour_verdict(label="transport"), [True, True, False, True]),
+        "no model": (_pour_verdict(success=0.0, failure=0.0, available=False), [False] * 4),
+    }
+    for what, (verdict, violated) in readings.items():
+        _, _, m, _ = measure(LearnedFailure, states, snapshot(observed(0), expected(), {"p1-a1": verdict}))
+        assert m.violated.tolist() == violated, what
+    assert np.isnan(m.value).all(), "an unavailable verdict is no decision"
+
+
+def test_learned_failure_says_which_execution_the_detector_judged():
+    fn, prepared, _, _ = measure(LearnedFailure, [("final_verdict", {})], snapshot(observed(0), expected()))
+    verdict = _pour_verdict(label="transport", model="detect@10-abc")
+    detail = fn.context(prepared, snapshot(observed(0), expected(), {"p1-a1": verdict}), 0).detail
+    assert detail == "detector (detect@10-abc) gives pour transport at its end failure p=0.90"
+
+
+def test_learned_failure_refuses_a_state_it_cannot_read():
+    with pytest.raises(StateError, match=r"expected verdict\(\[action_name\], \[label\]\), got"):
+        LearnedFailure.check_state(parse("verdict(pour, pour, extra)"))
+    with pytest.raises(StateError, match=r"cannot read 'verdicts'; expected one of verdict\(.*final_verdict"):
+        LearnedFailure.check_state(parse("verdicts"))
+
+
 def test_the_registry_lists_the_builtins_and_imports_a_users_function(tmp_path, monkeypatch):
     assert {"pose_deviation", "fact", "signal_drop", "learned_failure"} <= set(monitors.names())
     (tmp_path / "my_monitors.py").write_text(

@@ -1,0 +1,163 @@
+"""A trained detector on disk: one directory of checkpoints, what ``rtamp detector train`` writes and the
+service, ``rtamp detector eval`` and ``rtamp lfd run`` read.
+
+=================================  ==================================================================
+file                               holds
+=================================  ==================================================================
+``action.pt``                      the Action Model (segments demonstrations; labels = the label map's)
+``detect.pt``                      the Detect Model pre-trained with Reptile (judges any action)
+``detect-<label>.pt``              it fine-tuned to ``<label>`` from the demonstrations (the seed's way)
+``detect-<label>-executions.pt``   it fine-tuned to ``<label>`` from success/failure-labelled executions
+``scratch-<label>.pt``             the same architecture trained from scratch on the same data as above
+``model.json``                     what made them: preset, seed, data, versions, metrics (written last)
+=================================  ==================================================================
+
+Only ``detect.pt`` is required: a label without a fine-tuned model is judged by the pre-trained one. A
+directory is one training run, so every checkpoint in it must read the same features.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+import re
+from pathlib import Path
+from typing import Any, Literal
+
+from services.detector.checkpoint import Checkpoint, load_checkpoint, load_model
+from services.detector.errors import CheckpointError
+from services.detector.models import ActionModel, DetectModel
+from services.detector.paths import MODEL_DIR
+
+__all__ = [
+    "ACTION_FILE",
+    "MANIFEST",
+    "MODEL_DIR",
+    "PRETRAINED_FILE",
+    "Bundle",
+    "Source",
+    "load_bundle",
+    "model_file",
+    "read_bundle_manifest",
+    "write_bundle_manifest",
+]
+
+ACTION_FILE = "action.pt"
+PRETRAINED_FILE = "detect.pt"
+MANIFEST = "model.json"
+FORMAT = "rtamp-detector-model"
+
+Source = Literal["demos", "executions", "scratch"]
+_PATTERNS: dict[Source, re.Pattern[str]] = {
+    "demos": re.compile(r"detect-(?P<label>[a-z_]+)\.pt"),
+    "executions": re.compile(r"detect-(?P<label>[a-z_]+)-executions\.pt"),
+    "scratch": re.compile(r"scratch-(?P<label>[a-z_]+)\.pt"),
+}
+
+
+def model_file(label: str, source: Source = "demos") -> str:
+    """The file name of the model judging ``label`` trained from ``source``."""
+    return {
+        "demos": f"detect-{label}.pt",
+        "executions": f"detect-{label}-executions.pt",
+        "scratch": f"scratch-{label}.pt",
+    }[source]
+
+
+@dataclasses.dataclass(frozen=True)
+class Bundle:
+    """The models of one model directory, in eval mode, with their checkpoints (for versions and metrics)."""
+
+    path: Path
+    pretrained: DetectModel
+    checkpoints: dict[str, Checkpoint]
+    tuned: dict[Source, dict[str, DetectModel]]
+    action: ActionModel | None = None
+
+    @property
+    def features(self) -> tuple[str, ...]:
+        return self.checkpoints[PRETRAINED_FILE].features
+
+    def tuned_labels(self, source: Source = "demos") -> list[str]:
+        """The labels with a model fine-tuned from ``source`` (the others are judged by ``detect.pt``)."""
+        return sorted(self.tuned[source])
+
+    def segmenter(self) -> tuple[ActionModel, tuple[str, ...]]:
+        """The Action Model and its label names (by output index), or an error naming the missing file."""
+        if self.action is None:
+            raise CheckpointError(
+                f"{self.path}: no {ACTION_FILE} (the Action Model); run `rtamp detector train`"
+            )
+        return self.action, self.checkpoints[ACTION_FILE].labels
+
+    def judge(self, label: str, source: Source = "demos") -> tuple[DetectModel, str]:
+        """The model judging ``label`` (the fine-tuned one from ``source``, else the pre-trained one) and
+        its version."""
+        model = self.tuned[source].get(label)
+        if model is None:
+            return self.pretrained, self.checkpoints[PRETRAINED_FILE].version
+        return model, self.checkpoints[model_file(label, source)].version
+
+
+def _expect(features: tuple[str, ...] | None, kind: str, **more: Any) -> dict[str, Any]:
+    return {"kind": kind, **({} if features is None else {"features": features}), **more}
+
+
+def load_bundle(
+    path: str | Path,
+    *,
+    features: tuple[str, ...] | list[str] | None = None,
+    labels: tuple[str, ...] | None = None,
+) -> Bundle:
+    """The models in directory ``path``; ``features`` (names, in order) and the Action Model's ``labels``
+    are checked when given. A missing directory or ``detect.pt``, or a checkpoint that does not fit, is an
+    error naming the file and what differs."""
+    path = Path(path)
+    if not (path / PRETRAINED_FILE).is_file():
+        found = "no such directory" if not path.is_dir() else f"no {PRETRAINED_FILE} in it"
+        raise CheckpointError(f"{path}: not a detector model directory ({found}; run `rtamp detector train`)")
+    features = None if features is None else tuple(features)
+    pretrained, first = load_model(path / PRETRAINED_FILE, **_expect(features, "detect"))
+    features = first.features
+    checkpoints = {PRETRAINED_FILE: first}
+    tuned: dict[Source, dict[str, DetectModel]] = {source: {} for source in _PATTERNS}
+    for file in sorted(path.glob("*.pt")):
+        for source, pattern in _PATTERNS.items():
+            match = pattern.fullmatch(file.name)
+            if match:
+                model, checkpoint = load_model(file, **_expect(features, "detect"))
+                if checkpoint.action and checkpoint.action != match["label"]:
+                    raise CheckpointError(
+                        f"{file} judges {checkpoint.action!r}, its name says {match['label']!r}"
+                    )
+                tuned[source][match["label"]] = model
+                checkpoints[file.name] = checkpoint
+    action = None
+    if (path / ACTION_FILE).is_file():
+        expect = _expect(features, "action", **({} if labels is None else {"labels": labels}))
+        action, checkpoints[ACTION_FILE] = load_model(path / ACTION_FILE, **expect)
+    return Bundle(path, pretrained, checkpoints, tuned, action)
+
+
+def write_bundle_manifest(path: str | Path, info: dict[str, Any]) -> Path:
+    """Write ``model.json`` (atomically) with ``info`` beside the format and every checkpoint's version."""
+    path = Path(path)
+    versions = {file.name: load_checkpoint(file).version for file in sorted(path.glob("*.pt"))}
+    data = {"format": FORMAT, "versions": versions, **info}
+    partial = path / (MANIFEST + ".partial")
+    partial.write_text(json.dumps(data, indent=2, sort_keys=True) + "\n")
+    return partial.replace(path / MANIFEST)
+
+
+def read_bundle_manifest(path: str | Path) -> dict[str, Any]:
+    """``model.json`` of directory ``path``, or an error naming what is missing or unreadable."""
+    file = Path(path) / MANIFEST
+    try:
+        data = json.loads(file.read_text())
+    except FileNotFoundError:
+        raise CheckpointError(f"{file}: missing (an unfinished training run?)") from None
+    except json.JSONDecodeError as err:
+        raise CheckpointError(f"{file}: not JSON ({err})") from None
+    if data.get("format") != FORMAT:
+        raise CheckpointError(f"{file}: format {data.get('format')!r}, expected {FORMAT!r}")
+    return data
