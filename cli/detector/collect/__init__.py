@@ -8,12 +8,6 @@ namespace stays light (the command line imports it to show its defaults): the mo
 name.
 """
 
-from pathlib import Path
+from services.detector.paths import DATA_DIR, DEFAULT_DATA, DEFAULT_DEMOS
 
 __all__ = ["DATA_DIR", "DEFAULT_DATA", "DEFAULT_DEMOS"]
-
-DATA_DIR = Path("runs/detector/data")
-DEFAULT_DATA = DATA_DIR / "random"
-"""Where ``rtamp detector collect`` writes by default (runs/ is not versioned)."""
-DEFAULT_DEMOS = DATA_DIR / "demos"
-"""Where ``rtamp detector demos`` writes by default."""

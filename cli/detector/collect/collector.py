@@ -4,7 +4,8 @@
 recorded at 100 Hz and judged by the twin, :mod:`.episode`), in this process or in ``workers``
 processes, and writes them in episode order as npz shards with a manifest (:mod:`.store`). Episode
 ``i`` draws everything from ``numpy.random.default_rng([config.seed, i])``, so the dataset does not
-depend on the number of workers.
+depend on the number of workers. The shipped RT library's monitors watch every episode (open loop: they
+react to nothing), so each execution also records whether the RT monitors alone would have flagged it.
 """
 
 from __future__ import annotations
@@ -32,8 +33,17 @@ from services.detector.labels import label_map
 from services.planner.errors import PlannerError
 from services.planner.hybrid import HybridPlanner
 from services.planner.templates import load_template_params
+from services.reactivity.library import BUILTIN_DIR, Library, load_library
 
-__all__ = ["EpisodeSummary", "collect", "counts", "prepare_out", "run_episode"]
+__all__ = ["EpisodeSummary", "builtin_rts", "collect", "counts", "prepare_out", "run_episode"]
+
+
+def builtin_rts() -> Library:
+    """The shipped RT library, whose monitors the recorder runs; a refused RT file is an error."""
+    library = load_library([BUILTIN_DIR])
+    if library.errors:
+        raise DatasetError(f"the shipped RT library has refused files: {'; '.join(map(str, library.errors))}")
+    return library
 
 
 class EpisodeSummary(NamedTuple):
@@ -138,6 +148,7 @@ def collect(
         "features": list(features_for(config.robot).names),
         "labels": list(names),
         "failure_kinds": list(FAILURE_KINDS),
+        "rt_library": sorted(builtin_rts().rts),
         "config": msgspec.to_builtins(config),
         "shards": [],
         "episodes": [],
@@ -182,7 +193,7 @@ def _episodes(config: CollectConfig, workers: int, planner: HybridPlanner | None
     if workers < 1:
         raise DatasetError(f"workers must be at least 1; got {workers}")
     if workers == 1:
-        recorder = Recorder(planner or HybridPlanner(config.robot), noise=config.noise)
+        recorder = Recorder(planner or HybridPlanner(config.robot), noise=config.noise, rts=builtin_rts())
         for index in range(config.episodes):
             yield run_episode(recorder, config, index)
         return
@@ -194,7 +205,7 @@ def _episodes(config: CollectConfig, workers: int, planner: HybridPlanner | None
 
 
 def _new_recorder(config: CollectConfig) -> Recorder:
-    return Recorder(HybridPlanner(config.robot), noise=config.noise)
+    return Recorder(HybridPlanner(config.robot), noise=config.noise, rts=builtin_rts())
 
 
 _WORKER: tuple[Recorder, CollectConfig] | None = None

@@ -6,6 +6,10 @@ the executor ran (from its expected state), the sim time. Consecutive samples of
 label are one *execution*; at its end the twin's ground truth (:mod:`services.twin.truth`) judges it
 from a snapshot of the privileged state at its start and one at its end. A fault
 (:mod:`.faults`) is injected when its step has run the drawn fraction of its planned duration.
+
+With an RT library the reactivity Engine runs in the loop too, watching what the RT monitors alone would
+have flagged (method (e) of ``rtamp detector eval``); the runner stays open loop, so its reactions change
+nothing. Each execution records the RTs whose monitors triggered (or timed out) during its span.
 """
 
 from __future__ import annotations
@@ -16,16 +20,19 @@ import msgspec
 import numpy as np
 
 from cli.detector.collect.faults import Fault
-from cli.detector.collect.tasks import Task
+from cli.detector.collect.tasks import Task, staged
 from cli.loop import PERIOD_NS, ROBOT, Loop
 from common.errors import RtampError
-from common.messages import Action, ExpectedState, Header, Plan, SetNoise, Step
+from common.messages import Action, ExpectedState, Header, Plan, ReactionRequest, Step
+from common.messages.reactivity import ReactionEvent
 from common.robot.transforms import pose_to_arrays
 from services.detector.errors import DatasetError
 from services.detector.features import Features, context_of, features_for
 from services.detector.labels import IDLE, label_map, step_name
 from services.executor.runner import Runner, RunnerConfig
 from services.planner.hybrid import HybridPlanner
+from services.reactivity.engine import Engine, EngineConfig
+from services.reactivity.library import Library
 from services.twin.sim import Sim
 from services.twin.truth import Judged, Snapshot, Truth
 
@@ -41,8 +48,6 @@ class Timing(NamedTuple):
 
 
 DEFAULT_TIMING = Timing()
-SETTLE_S = 0.1
-"""Physics after the moves and before planning: moved objects come to rest in contact."""
 
 
 class Execution(NamedTuple):
@@ -56,6 +61,8 @@ class Execution(NamedTuple):
     reason: str = ""
     fault: str = ""
     """The kind of the fault injected aiming at this execution, or ``""`` (none, or the twin refused it)."""
+    rts: tuple[str, ...] | None = None
+    """The RTs whose monitors triggered during it (sorted), or None when no RT monitors ran."""
 
 
 class Episode(NamedTuple):
@@ -78,8 +85,9 @@ class _Open(NamedTuple):
 class Recorder:
     """Prepares and records episodes with one Sim, one planner and the features of its robot."""
 
-    def __init__(self, planner: HybridPlanner, *, noise: bool = True) -> None:
+    def __init__(self, planner: HybridPlanner, *, noise: bool = True, rts: Library | None = None) -> None:
         self.planner = planner
+        self.rts = rts
         self.kinematics = planner.kinematics
         self.features: Features = features_for(planner.kinematics.description.name)
         self.noise = noise
@@ -92,16 +100,9 @@ class Recorder:
     def prepare(self, task: Task, *, plan_id: str) -> Plan:
         """The twin reset to ``task``'s scene and seed, its objects moved and settled, and the plan for
         its goal from what is observed; the planner's errors propagate (the caller draws again)."""
-        if self.sim is None:
-            self.sim = Sim(task.scene, task.seed, robot=self.kinematics.description.name)
+        self.sim = staged(task, self.sim, robot=self.kinematics.description.name, noise=self.noise)
+        if self.truth is None:
             self.truth = Truth(self.sim)
-        else:
-            self.sim.reset(task.scene, task.seed)
-        if not self.noise:
-            self.sim.inject(SetNoise())
-        for move in task.moves:
-            self.sim.inject(move)
-        self.sim.step(round(SETTLE_S * 1e9 / self.sim.dt_ns))
         header = self.header()
         return self.planner.plan(
             self.sim.observe(header), self.sim.world(header), list(task.goal), header=header, plan_id=plan_id
@@ -125,7 +126,8 @@ class _Run:
     def __init__(self, recorder: Recorder, plan: Plan, fault: Fault | None) -> None:
         self.recorder, self.plan, self.fault = recorder, plan, fault
         self.sim, self.truth = recorder.sim, recorder.truth
-        self.loop = Loop(self.sim, Runner(RunnerConfig(mode="open_loop"), recorder.kinematics))
+        engine = Engine(recorder.rts, EngineConfig(ROBOT)) if recorder.rts is not None else None
+        self.loop = Loop(self.sim, Runner(RunnerConfig(mode="open_loop"), recorder.kinematics), engine=engine)
         self.context = context_of(plan.actions)
         self.index = {action.id: i for i, action in enumerate(plan.actions)}
         self.labels = label_map()
@@ -176,10 +178,25 @@ class _Run:
         applied = self.fired is not None and self.fired["applied"]
         aimed = applied and (self.fault.action, self.fault.label) == (action_index, label)
         kind = self.fault.kind if aimed else ""
+        rts = self._rts(start, stop)
         self.executions.append(
-            Execution(label, action_index, start, stop, verdict.success, verdict.reason, kind)
+            Execution(label, action_index, start, stop, verdict.success, verdict.reason, kind, rts)
         )
         self.open = None
+
+    def _rts(self, start: int, stop: int) -> tuple[str, ...] | None:
+        """The RTs that triggered while samples ``[start, stop)`` were taken (None without monitors)."""
+        if self.recorder.rts is None:
+            return None
+        since = self.times[start]
+        until = self.times[stop] if stop < len(self.times) else self.sim.time_ns + 1
+        names: set[str] = set()
+        for logged in reversed(self.loop.log):
+            if logged.t_ns < since:
+                break
+            if logged.t_ns < until:
+                names.update(_triggered(logged.msg))
+        return tuple(sorted(names))
 
     def _time_fault(self, expected: ExpectedState) -> None:
         fault = self.fault
@@ -216,6 +233,15 @@ class _Run:
             executions=self.executions,
             meta=meta,
         )
+
+
+def _triggered(msg: object) -> list[str]:
+    """The RTs ``msg`` says triggered: a monitor's trigger or timeout event, a reaction request's triggers."""
+    if isinstance(msg, ReactionEvent) and msg.kind in ("triggered", "timed_out"):
+        return [monitor.split("(")[0] for monitor in msg.monitors]
+    if isinstance(msg, ReactionRequest):
+        return [trigger.rt for trigger in msg.triggers]
+    return []
 
 
 def _steps_of(action: Action, label: str) -> list[Step]:

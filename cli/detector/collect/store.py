@@ -17,7 +17,11 @@ array                  shape        meaning
 ``exec_success``       (E,) bool    its ground truth, ``exec_reason`` (E,) str why it failed,
 ``exec_fault``         (E,) i8      the fault aimed at it (index in ``manifest.failure_kinds``, -1 none),
 ``exec_after_failure`` (E,) bool    whether an earlier execution of its episode failed (a consequence)
+``exec_rt``            (E,) bool    whether some RT monitor triggered during it (collected with RTs only),
+``exec_rts``           (E,) str     which: RT names joined by ``,`` (``manifest.rt_library`` lists all)
 =====================  ===========  ===============================================================
+
+``exec_rt``/``exec_rts`` are additive: a dataset collected without them loads with ``rt``/``rts`` None.
 
 Demonstrations (:func:`write_demos`) are one ``demos.npz`` with ``features``, ``demo`` and ``t_ns``
 only, no labels; their true boundaries are kept aside in the manifest, for judging a segmentation.
@@ -35,6 +39,7 @@ import numpy as np
 from cli.detector.collect.faults import FAILURE_KINDS
 from services.detector.errors import DatasetError
 from services.detector.labels import label_map
+from services.detector.lfd import Segment
 
 if TYPE_CHECKING:
     from cli.detector.collect.episode import Episode
@@ -76,6 +81,10 @@ class Executions(NamedTuple):
     reason: np.ndarray
     fault: np.ndarray
     after_failure: np.ndarray
+    rt: np.ndarray | None = None
+    """(E,) bool: some RT monitor triggered during it; None when the dataset was collected without RTs."""
+    rts: np.ndarray | None = None
+    """(E,) str: the RTs that triggered, joined by ``,``; None as ``rt``."""
 
     def __len__(self) -> int:
         return len(self.label)
@@ -123,14 +132,6 @@ class Dataset:
         return np.flatnonzero(self.executions.label == names.index(label))
 
 
-class Segment(NamedTuple):
-    """A labelled stretch ``[start, stop)`` of a demonstration's samples."""
-
-    label: str
-    start: int
-    stop: int
-
-
 class Demos(NamedTuple):
     """Demonstrations: each one's (T_i, F) features and sim times, and the true segments kept aside."""
 
@@ -147,6 +148,7 @@ def write_shard(path: Path, episodes: list[tuple[int, Episode]], first_execution
     """
     arrays: dict[str, list[np.ndarray]] = {k: [] for k in _SAMPLE_FIELDS}
     rows: dict[str, list] = {k: [] for k in _EXEC_FIELDS}
+    rts: list[tuple[str, ...] | None] = []
     offset, number = 0, first_execution
     for index, episode in episodes:
         samples = len(episode.labels)
@@ -158,6 +160,7 @@ def write_shard(path: Path, episodes: list[tuple[int, Episode]], first_execution
             for key, value in zip(_EXEC_FIELDS, (*values, ex.fault, failed), strict=True):
                 rows[key].append(value)
             failed |= not ex.success
+            rts.append(ex.rts)
             number += 1
         arrays["features"].append(episode.features)
         arrays["label"].append(episode.labels)
@@ -167,6 +170,9 @@ def write_shard(path: Path, episodes: list[tuple[int, Episode]], first_execution
         offset += samples
     out = {key: np.concatenate(parts) for key, parts in arrays.items()}
     out.update(_execution_arrays(rows))
+    if all(r is not None for r in rts):  # (a shard of no executions too: its empty arrays say RTs ran)
+        out["exec_rt"] = np.asarray([bool(r) for r in rts], dtype=bool)
+        out["exec_rts"] = np.asarray([",".join(r) for r in rts], dtype=str)
     np.savez_compressed(path, **out)
     return {
         "file": path.name,
@@ -231,10 +237,11 @@ def load_dataset(path: Path) -> Dataset:
         offset += shard["samples"]
     if not parts:
         raise DatasetError(f"{path}: the manifest lists no shards")
-    cat = {key: np.concatenate(values) for key, values in parts.items()}
-    columns = {name: cat[f"exec_{name}"] for name in Executions._fields}
+    complete = {key: values for key, values in parts.items() if len(values) == len(manifest["shards"])}
+    cat = {key: np.concatenate(values) for key, values in complete.items()}
+    columns = {name: cat.get(f"exec_{name}") for name in Executions._fields}
     executions = Executions(
-        **{k: v.astype(np.int64) if v.dtype.kind == "i" else v for k, v in columns.items()}
+        **{k: v.astype(np.int64) if v is not None and v.dtype.kind == "i" else v for k, v in columns.items()}
     )
     return Dataset(
         path=path,
@@ -252,6 +259,9 @@ def _open_shard(file: Path, entry: dict[str, Any], n_features: int) -> dict[str,
         raise DatasetError(f"{file}: listed in the manifest but missing")
     with np.load(file, allow_pickle=False) as npz:
         data = {key: npz[key] for key in npz.files}
+    missing = [key for key in (*_SAMPLE_FIELDS, *(f"exec_{k}" for k in _EXEC_FIELDS)) if key not in data]
+    if missing:
+        raise DatasetError(f"{file}: lacks the arrays {', '.join(missing)} (a damaged or foreign shard)")
     features = data.get("features")
     if features is None or features.ndim != 2 or features.shape[1] != n_features:
         shape = None if features is None else features.shape

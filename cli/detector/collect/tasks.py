@@ -23,13 +23,16 @@ from typing import NamedTuple
 
 import numpy as np
 
-from common.messages import Fact, MoveObject, Vec3
+from common.messages import Fact, MoveObject, SetNoise, Vec3
 from services.twin.scenes.coaster import ONE_ARM
+from services.twin.sim import Sim
 
-__all__ = ["ATTEMPTS", "FAMILIES", "Task", "demo_task", "draw_task"]
+__all__ = ["ATTEMPTS", "FAMILIES", "SETTLE_S", "Task", "demo_task", "draw_task", "staged"]
 
 ATTEMPTS = 8
 """Draws of one episode's task before the collector gives up on it (each a placement the planner refused)."""
+SETTLE_S = 0.1
+"""Physics after the moves and before planning: moved objects come to rest in contact."""
 
 
 class Task(NamedTuple):
@@ -120,3 +123,19 @@ def demo_task(rng: np.random.Generator) -> Task:
         _shift("bottle", *(bottle - np.asarray(ONE_ARM.bottle_xy))),
     )
     return Task("coaster", int(rng.integers(0, 2**31 - 1)), moves, (Fact("on", ("bottle", "coaster")),))
+
+
+def staged(task: Task, sim: Sim | None = None, *, robot: str = "openarm", noise: bool = True) -> Sim:
+    """A twin at ``task``'s start, to plan from: ``sim`` reset to its scene and seed (a new twin of
+    ``robot`` when None), observation noise off unless ``noise``, the objects moved and left
+    :data:`SETTLE_S` to come to rest (a stack's episode does the same over the bus)."""
+    if sim is None:
+        sim = Sim(task.scene, task.seed, robot=robot)
+    else:
+        sim.reset(task.scene, task.seed)
+    if not noise:
+        sim.inject(SetNoise())
+    for move in task.moves:
+        sim.inject(move)
+    sim.step(round(SETTLE_S * 1e9 / sim.dt_ns))
+    return sim

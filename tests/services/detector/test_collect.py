@@ -4,6 +4,7 @@ the same data for the same seed; demonstrations without labels; the command line
 from __future__ import annotations
 
 import json
+import shutil
 
 import numpy as np
 import pytest
@@ -143,3 +144,15 @@ def test_the_command_line_refuses_a_bad_option_naming_it(tmp_path, option, value
     assert done.exit_code == 2
     assert option in done.output and message in done.output
     assert not (tmp_path / "x").exists()
+
+
+def test_a_shard_lacking_an_array_is_refused_naming_it(plug_data, tmp_path):
+    copy = tmp_path / "damaged"
+    shutil.copytree(plug_data.path, copy)
+    shard = copy / plug_data.manifest["shards"][0]["file"]
+    with np.load(shard, allow_pickle=False) as npz:
+        kept = {key: npz[key] for key in npz.files if key != "exec_success"}
+    np.savez_compressed(shard, **kept)
+    with pytest.raises(DatasetError, match=rf"{shard.name}: lacks the arrays exec_success"):
+        load_dataset(copy)
+    assert plug_data.executions.rt is not None, "the collector records which RTs fired"
