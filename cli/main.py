@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import typer
 
+import cli.lfd
 from cli import bench, campaign, demo, detector, introspect, plan, recording, rt, run, stack, teleop, twin
 
 __all__ = ["app", "main"]
@@ -20,6 +21,7 @@ app = typer.Typer(
 
 for module in (stack, introspect, recording, bench, demo, twin, rt, plan, teleop, run, campaign, detector):
     module.register(app)
+cli.lfd.register(app)
 
 
 def main() -> None:
