@@ -3,9 +3,11 @@
 The architecture Structs (:class:`ActionModelConfig`, :class:`DetectModelConfig`)
 are tagged, so a checkpoint says which model it holds and loading can name the
 field that differs. Their defaults are the seed's layer sizes (second seed,
-supplementary section 2). The training Structs hold counts only; the two
+supplementary section 2). The training Structs hold counts only; the
 :data:`PRESETS` pick them: ``quick`` fits a 2-core CPU in minutes, ``paper``
-restores the seed's counts.
+restores the seed's counts, ``smoke`` (``rtamp detector train --quick``) cuts
+the loops further for a small model whose run, data collection included, takes
+a few minutes on a fresh clone.
 """
 
 from __future__ import annotations
@@ -118,6 +120,9 @@ class ReptileConfig(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_fi
     weights a fraction eps of the way to where the inner loop ended; eps falls
     linearly from ``outer_step`` to ``outer_step_final`` over the iterations, as
     in Nichol et al. (the seed gives the meta learning rate, 1e-3, not a schedule).
+    ``outcome_tasks``: the share of iterations that draw an outcome task (one
+    action's successful vs failed execution ends, :class:`~.reptile.TaskSampler`)
+    instead of the seed's (action, phase) pair; 0 is the seed's pre-training.
     """
 
     iterations: Positive = 1500
@@ -126,6 +131,7 @@ class ReptileConfig(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_fi
     shots: Positive = 8
     outer_step: Annotated[float, msgspec.Meta(gt=0.0, le=1.0)] = 0.5
     outer_step_final: Annotated[float, msgspec.Meta(ge=0.0, le=1.0)] = 0.0
+    outcome_tasks: Annotated[float, msgspec.Meta(ge=0.0, le=1.0)] = 0.5
     seed: int = 0
     save_every: Positive = 250
     threads: Positive = 1
@@ -135,14 +141,22 @@ class FineTuneConfig(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_f
     """Fine-tuning a pre-trained Detect Model to one action: the seed's 10 gradient steps.
 
     It uses the inner loop's optimizer and rate, which is what Reptile's weights
-    were meta-trained to adapt from. ``batch_size`` 0 means every window each step.
+    were meta-trained to adapt from. ``batch_size`` 0 means every window each step;
+    ``balanced`` draws half of each batch from each class (a label's failures are
+    a few percent to a third of its executions).
     """
 
     steps: Positive = 10
     lr: LearningRate = 1e-2
     batch_size: Annotated[int, msgspec.Meta(ge=0)] = 0
+    balanced: bool = False
     seed: int = 0
     threads: Positive = 1
+
+
+def _batched_fine_tune() -> FineTuneConfig:
+    """Fine-tuning from executions: balanced batches of 128 windows."""
+    return FineTuneConfig(batch_size=128, balanced=True)
 
 
 class Preset(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_fields=True):
@@ -150,6 +164,12 @@ class Preset(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_fields=Tr
 
     ``window_stride`` is how far apart (in samples) the data collection cuts its
     sliding windows; the seed gives none, so ``paper`` uses 10 (0.1 s at 100 Hz).
+    ``fine_tune`` adapts to the few windows of the demonstrations, all of them each
+    step; ``fine_tune_executions`` to one label's executions, thousands of windows
+    in the default dataset, so each of its steps draws a batch (a full batch of
+    1,700 windows took 4 s a step). ``end_windows`` windows of each execution at its
+    end, ``end_spacing`` samples apart (the last is the judged one), are the outcome
+    tasks' and the executions' fine-tuning examples.
     """
 
     name: str
@@ -158,6 +178,9 @@ class Preset(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_fields=Tr
     action: SupervisedConfig
     reptile: ReptileConfig
     fine_tune: FineTuneConfig
+    fine_tune_executions: FineTuneConfig = msgspec.field(default_factory=_batched_fine_tune)
+    end_windows: Positive = 4
+    end_spacing: Positive = 10
 
 
 PRESETS: dict[str, Preset] = {
@@ -167,6 +190,14 @@ PRESETS: dict[str, Preset] = {
         window_stride=25,
         action=SupervisedConfig(),
         reptile=ReptileConfig(),
+        fine_tune=FineTuneConfig(),
+    ),
+    "smoke": Preset(
+        name="smoke",
+        downsample=4,
+        window_stride=25,
+        action=SupervisedConfig(steps=120, save_every=40),
+        reptile=ReptileConfig(iterations=400, save_every=100),
         fine_tune=FineTuneConfig(),
     ),
     "paper": Preset(

@@ -1,11 +1,21 @@
 """Reptile meta-learning (Nichol, Achiam and Schulman 2018) for the Detect Model, the way the second seed
 uses it, and the few-step fine-tuning it prepares for.
 
-Tasks are binary: the windows of every action are grouped by (action, phase)
-(start, middle, end thirds of the action); a task takes two groups at random
-and labels one 1, the other 0. Learning many such tasks from the same weights
-is what makes a later "end of *this* action vs the rest of it" task learnable
-in about 10 gradient steps from a handful of demonstrations.
+Tasks are binary. The seed's: the windows of every action are grouped by
+(action, phase) (start, middle, end thirds of the action); a task takes two
+groups at random and labels one 1, the other 0. Learning many such tasks from
+the same weights is what makes a later "end of *this* action vs the rest of it"
+task learnable in about 10 gradient steps from a handful of demonstrations.
+
+Ours beside them, *outcome* tasks: the windows at the ends of one action's
+executions, 1 where the execution succeeded, 0 where it failed (the training
+data's ground truth). The task the fine-tuned model then does is exactly this
+one, so a share of them in meta-training is what lets 10 steps adapt to
+failure detection. Measured on the default data (README, Evaluation): from
+the seed's tasks alone the pre-trained model's failure F1 over all actions was
+0.44, and 10 balanced steps on labelled ends gave 0.81, barely above the 0.71
+of the same steps from random weights; with outcome tasks 0.89 before any
+fine-tuning.
 
 One iteration: remember theta, take k inner steps on one task (reaching phi),
 set theta <- theta + eps (phi - theta).
@@ -26,10 +36,12 @@ from services.detector.models import DetectModel, gradient_step
 from services.detector.windows import END, check_labels, check_windows
 
 __all__ = [
+    "NOT_AN_END",
     "Task",
     "TaskSampler",
     "anneal",
     "fine_tune",
+    "fine_tune_batch",
     "fine_tune_labels",
     "inner_loop",
     "inner_optimizer",
@@ -51,22 +63,50 @@ class Task(NamedTuple):
         return np.concatenate([pos, neg]), np.repeat(np.array([1, 0], dtype=np.int64), shots)
 
 
-class TaskSampler:
-    """Draws binary tasks from windows grouped by (action, phase); needs at least two groups."""
+NOT_AN_END = -1
+"""``ends`` of a window that is no execution's end window: it joins the (action, phase) groups."""
 
-    def __init__(self, action: np.ndarray, phase: np.ndarray) -> None:
+
+class TaskSampler:
+    """Draws binary tasks: of two (action, phase) groups (the seed's), or with probability
+    ``outcome_share`` an outcome task of one action (its successful ends 1, its failed ends 0).
+
+    ``ends`` (N,), when given: per window :data:`NOT_AN_END`, or 1 / 0 for the end window of a
+    successful / failed execution; end windows go only into outcome tasks, of the actions with both.
+    """
+
+    def __init__(
+        self,
+        action: np.ndarray,
+        phase: np.ndarray,
+        ends: np.ndarray | None = None,
+        outcome_share: float = 0.0,
+    ) -> None:
         action = np.asarray(action)
         phase = check_labels(phase, len(action), END + 1, "phase")
         action = check_labels(action, len(action), int(action.max(initial=0)) + 1, "action")
-        keys = action * (END + 1) + phase
-        self.groups = [np.flatnonzero(keys == k) for k in np.unique(keys)]
+        ends = np.full(len(action), NOT_AN_END) if ends is None else np.asarray(ends)
+        if ends.shape != action.shape or not np.isin(ends, (NOT_AN_END, 0, 1)).all():
+            raise DatasetError(f"ends must be {action.shape} of -1 (not an end), 0 or 1; got {ends.shape}")
+        keys = np.where(ends == NOT_AN_END, action * (END + 1) + phase, -1)
+        self.groups = [np.flatnonzero(keys == k) for k in np.unique(keys) if k >= 0]
         if len(self.groups) < 2:
             raise DatasetError(
                 f"Reptile needs windows of at least two (action, phase) groups; got {len(self.groups)}"
             )
+        self.outcomes = [
+            Task(np.flatnonzero((action == a) & (ends == 1)), np.flatnonzero((action == a) & (ends == 0)))
+            for a in np.unique(action)
+        ]
+        self.outcomes = [t for t in self.outcomes if len(t.positive) and len(t.negative)]
+        if outcome_share and not self.outcomes:
+            raise DatasetError("outcome tasks need the end windows of an action's successes and failures")
+        self.outcome_share = outcome_share
 
     def sample(self, rng: np.random.Generator) -> Task:
-        """Two different groups at random, the first labelled 1."""
+        """An outcome task (probability ``outcome_share``), else two different groups, the first 1."""
+        if self.outcome_share and rng.random() < self.outcome_share:
+            return self.outcomes[rng.integers(len(self.outcomes))]
         first, second = rng.choice(len(self.groups), 2, replace=False)
         return Task(self.groups[first], self.groups[second])
 
@@ -112,25 +152,12 @@ def anneal(iteration: int, iterations: int, start: float, final: float) -> float
     return start + (final - start) * iteration / iterations
 
 
-def fine_tune_labels(phase: np.ndarray, success: np.ndarray | None = None) -> np.ndarray:
-    """The seed's fine-tuning labels for one action's windows: 1 on the end phase, 0 elsewhere.
-
-    From demonstrations alone (``success`` None) every end-phase window is a
-    success. From executions labelled successful or failed (``success`` (N,)
-    bool per window, from its execution), only a successful execution's end
-    phase is 1: a failed execution's end looks like something the action should
-    not end in.
-    """
+def fine_tune_labels(phase: np.ndarray) -> np.ndarray:
+    """The seed's fine-tuning labels for one action's windows from demonstrations: 1 on the end phase,
+    0 elsewhere (every demonstration succeeds). From labelled executions the examples are their end
+    windows, 1 where the execution succeeded (:meth:`~.examples.EndWindows.of_label`)."""
     phase = check_labels(phase, len(np.asarray(phase)), END + 1, "phase")
-    end = phase == END
-    if success is not None:
-        success = np.asarray(success)
-        if success.shape != phase.shape or success.dtype != bool:
-            raise DatasetError(
-                f"success must be a bool array of shape {phase.shape}; got {success.dtype} {success.shape}"
-            )
-        end &= success
-    return end.astype(np.int64)
+    return (phase == END).astype(np.int64)
 
 
 DEFAULT_FINE_TUNE = FineTuneConfig()
@@ -152,15 +179,25 @@ def fine_tune(
     xs, ys = torch.from_numpy(x), torch.from_numpy(labels)
     with torch.random.fork_rng():
         torch.manual_seed(config.seed)
-        batches = (_batch(xs, ys, rng, config.batch_size) for _ in range(config.steps))
+        batches = (
+            fine_tune_batch(xs, ys, rng, config.batch_size, config.balanced) for _ in range(config.steps)
+        )
         losses = [gradient_step(tuned, optimizer, bx, by) for bx, by in batches]
     return tuned.eval(), losses
 
 
-def _batch(
-    xs: torch.Tensor, ys: torch.Tensor, rng: np.random.Generator, batch_size: int
+def fine_tune_batch(
+    xs: torch.Tensor, ys: torch.Tensor, rng: np.random.Generator, batch_size: int, balanced: bool = False
 ) -> tuple[torch.Tensor, torch.Tensor]:
-    if 0 < batch_size < len(ys):
-        index = torch.from_numpy(rng.choice(len(ys), batch_size, replace=False))
-        return xs[index], ys[index]
-    return xs, ys
+    """Every window (``batch_size`` 0 or >= N), or ``batch_size`` drawn: at random, or ``balanced``
+    half of each class (with replacement where a class has fewer: a label's few failures)."""
+    if not 0 < batch_size < len(ys):
+        return xs, ys
+    if balanced and 0 < int(ys.sum()) < len(ys):
+        half = batch_size // 2
+        classes = [np.flatnonzero(ys.numpy() == c) for c in (1, 0)]
+        index = np.concatenate([rng.choice(c, half, replace=len(c) < half) for c in classes])
+    else:
+        index = rng.choice(len(ys), batch_size, replace=False)
+    index = torch.from_numpy(index)
+    return xs[index], ys[index]

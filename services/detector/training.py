@@ -272,19 +272,24 @@ def pretrain_detect_model(
     config: ReptileConfig,
     *,
     features: list[str],
+    ends: np.ndarray | None = None,
     save_to: str | Path | None = None,
     resume: bool = False,
     progress: ProgressFn | None = None,
 ) -> TrainResult:
     """Pre-train a Detect Model with Reptile on windows ``x`` labelled by ``action`` and ``phase`` (N,).
 
-    Tasks pair two (action, phase) groups (:class:`reptile.TaskSampler`); each
-    iteration runs the inner loop from the current weights and takes the outer
-    step with eps annealed over ``iterations``.
+    Tasks pair two (action, phase) groups, or (a share ``config.outcome_tasks``) one action's successful
+    and failed execution ends, which ``ends`` marks (:class:`reptile.TaskSampler`); each iteration runs
+    the inner loop from the current weights and takes the outer step with eps annealed over
+    ``iterations``. Without ``ends`` the seed's tasks alone are drawn (the checkpoint records
+    ``outcome_tasks`` 0).
     """
     x = check_windows(x, window=model_config.window, n_features=model_config.n_features)
     action, phase = _check_groups(action, phase, len(x))
-    sampler = reptile.TaskSampler(action, phase)
+    if ends is None:  # no end windows: the seed's tasks alone, and the checkpoint says so
+        config = msgspec.structs.replace(config, outcome_tasks=0.0)
+    sampler = reptile.TaskSampler(action, phase, ends, config.outcome_tasks)
     save_to = None if save_to is None else Path(save_to)
     with torch.random.fork_rng():
         run = _Run(

@@ -77,13 +77,10 @@ def test_pretraining_refuses_labels_that_are_not_one_per_window(detect_config, w
         pretrain_detect_model(detect_config, x, y, np.arange(130) % 3, config, features=FEATURES)
 
 
-def test_fine_tune_labels_the_end_phase_one_and_a_failed_executions_end_zero():
-    phase = np.array([0, 1, 2, 0, 1, 2])
-    assert reptile.fine_tune_labels(phase).tolist() == [0, 0, 1, 0, 0, 1]
-    success = np.array([True] * 3 + [False] * 3)
-    assert reptile.fine_tune_labels(phase, success).tolist() == [0, 0, 1, 0, 0, 0]
-    with pytest.raises(DatasetError, match="success must be a bool array"):
-        reptile.fine_tune_labels(phase, np.ones(6))
+def test_fine_tune_labels_the_end_phase_one():
+    assert reptile.fine_tune_labels(np.array([0, 1, 2, 0, 1, 2])).tolist() == [0, 0, 1, 0, 0, 1]
+    with pytest.raises(DatasetError, match="phase must lie in"):
+        reptile.fine_tune_labels(np.array([0, 3]))
 
 
 def test_fine_tuning_a_reptile_model_in_ten_steps_lowers_its_loss_and_keeps_the_pretrained(
@@ -100,3 +97,60 @@ def test_fine_tuning_a_reptile_model_in_ten_steps_lowers_its_loss_and_keeps_the_
     assert np.mean(losses[-3:]) < np.mean(losses[:3])
     assert all(torch.equal(a, b) for a, b in zip(before, pre.model.parameters(), strict=True))
     assert not tuned.training
+
+
+def _ends_of(action: np.ndarray) -> np.ndarray:
+    """Every third window an end window: success, failure alternating (the rest no end)."""
+    ends = np.full(len(action), reptile.NOT_AN_END)
+    ends[::3] = np.arange(len(ends[::3])) % 2
+    return ends
+
+
+def test_an_outcome_task_is_one_actions_successful_ends_against_its_failed_ends():
+    action = np.repeat([0, 1, 2], 12)
+    phase = np.tile(np.arange(12) % 3, 3)
+    ends = _ends_of(action)
+    rng = np.random.default_rng(0)
+    only = reptile.TaskSampler(action, phase, ends, outcome_share=1.0)
+    for _ in range(20):
+        index, labels = only.sample(rng).batch(rng, 4)
+        assert len(set(action[index].tolist())) == 1
+        assert (ends[index] == labels).all()
+    mixed = reptile.TaskSampler(action, phase, ends, outcome_share=0.5)
+    tasks = [mixed.sample(rng) for _ in range(200)]
+    outcome = [(ends[t.positive] == 1).all() and (ends[t.negative] == 0).all() for t in tasks]
+    assert 60 < sum(outcome) < 140
+    seeds = [t for t, is_outcome in zip(tasks, outcome, strict=True) if not is_outcome]
+    assert all((ends[np.concatenate(t)] == reptile.NOT_AN_END).all() for t in seeds)  # end windows stay out
+
+
+def test_outcome_tasks_need_an_action_with_both_outcomes():
+    action, phase = np.repeat([0, 1], 6), np.tile(np.arange(6) % 3, 2)
+    ends = np.where(np.arange(12) % 3 == 0, 1, reptile.NOT_AN_END)  # successes only
+    with pytest.raises(DatasetError, match="successes and failures"):
+        reptile.TaskSampler(action, phase, ends, outcome_share=0.5)
+    with pytest.raises(DatasetError, match="ends must be"):
+        reptile.TaskSampler(action, phase, np.full(12, 2), outcome_share=0.5)
+
+
+def test_balanced_fine_tuning_batches_hold_half_of_each_class_however_rare():
+    y = torch.from_numpy((np.arange(200) < 6).astype(np.int64))  # 6 positives in 200
+    x = torch.arange(200.0)[:, None]
+    rng = np.random.default_rng(0)
+    _, by = reptile.fine_tune_batch(x, y, rng, 64, balanced=True)
+    assert len(by) == 64 and int(by.sum()) == 32
+    _, by = reptile.fine_tune_batch(x, y, rng, 64)
+    assert int(by.sum()) < 16
+    bx, _ = reptile.fine_tune_batch(x, y, rng, 0, balanced=True)
+    assert len(bx) == 200
+
+
+def test_pretraining_records_the_share_of_outcome_tasks_it_drew(detect_config, windows):
+    x, y = windows
+    config = ReptileConfig(iterations=4, shots=4, outcome_tasks=0.5)
+    with_ends = pretrain_detect_model(
+        detect_config, x, y, _phases(y), config, features=FEATURES, ends=_ends_of(y)
+    )
+    assert with_ends.checkpoint.training["outcome_tasks"] == 0.5
+    seeds_only = pretrain_detect_model(detect_config, x, y, _phases(y), config, features=FEATURES)
+    assert seeds_only.checkpoint.training["outcome_tasks"] == 0.0

@@ -1,0 +1,147 @@
+"""One training run on a tiny dataset: a model directory the bundle loads, fine-tuned models that differ from
+the pre-trained one, ``model.json`` saying what made them; a resumed run ends with an uninterrupted one's
+weights; a directory in the way is refused."""
+
+from __future__ import annotations
+
+import pytest
+import torch
+
+from cli.detector.collect.store import load_dataset, load_demos
+from services.detector.bundle import PRETRAINED_FILE, load_bundle, model_file, read_bundle_manifest
+from services.detector.checkpoint import load_checkpoint
+from services.detector.config import (
+    ActionModelConfig,
+    DetectModelConfig,
+    FineTuneConfig,
+    Preset,
+    ReptileConfig,
+    SupervisedConfig,
+)
+from services.detector.errors import DatasetError, DetectorError
+from services.detector.pipeline import STAGES, prepare_model_dir, train_bundle
+from tests.services.detector.conftest import WINDOW
+from tests.services.detector.tiny import ACTIONS, FEATURES, write_tiny_dataset, write_tiny_demos
+
+TINY = Preset(
+    name="tiny",
+    downsample=2,
+    window_stride=10,
+    action=SupervisedConfig(steps=60, lr=3e-3, save_every=20),
+    reptile=ReptileConfig(iterations=30, shots=4, save_every=10),
+    fine_tune=FineTuneConfig(),
+    fine_tune_executions=FineTuneConfig(batch_size=32),
+)
+N_LABELS = 8
+CONFIGS = {
+    "action_config": ActionModelConfig(
+        n_features=len(FEATURES), n_labels=N_LABELS, window=WINDOW, downsample=2, hidden=16, fc=(16, 8)
+    ),
+    "detect_config": DetectModelConfig(
+        n_features=len(FEATURES), window=WINDOW, downsample=2, d_model=16, heads=4, feedforward=16, layers=1
+    ),
+}
+
+
+class Stop(Exception):
+    """Stands for a kill in the middle of a run."""
+
+
+@pytest.fixture(scope="module")
+def inputs(tmp_path_factory):
+    root = tmp_path_factory.mktemp("inputs")
+    return load_dataset(write_tiny_dataset(root / "data")), load_demos(write_tiny_demos(root / "demos"))
+
+
+@pytest.fixture(scope="module")
+def trained(inputs, tmp_path_factory):
+    out = tmp_path_factory.mktemp("model")
+    heard = []
+    info = train_bundle(*inputs, out, TINY, seed=1, progress=heard.append, demos_path="demos", **CONFIGS)
+    return out, info, heard
+
+
+def test_a_run_writes_a_model_directory_the_bundle_loads(trained):
+    out, info, _ = trained
+    bundle = load_bundle(out, features=FEATURES)
+    assert bundle.action is not None and bundle.features == tuple(FEATURES)
+    found = {label for s in info["segmentation"]["sequences"] for label in s["found"]} - {"idle"}
+    assert set(bundle.tuned["demos"]) == found and found <= set(ACTIONS) and len(found) >= 3
+    assert set(bundle.tuned["executions"]) == set(bundle.tuned["scratch"]) == set(ACTIONS)
+    for label in ACTIONS:
+        assert load_checkpoint(out / model_file(label, "scratch")).action == label
+    assert read_bundle_manifest(out) == info
+    assert set(info["versions"]) == {p.name for p in out.glob("*.pt")}
+
+
+def test_fine_tuned_models_differ_from_the_pre_trained_one_and_from_each_other(trained):
+    out, _, _ = trained
+    bundle = load_bundle(out)
+    base = bundle.pretrained.state_dict()
+    seen = set()
+    for source in ("demos", "executions"):
+        for label in bundle.tuned[source]:
+            model, version = bundle.judge(label, source)
+            assert version != bundle.checkpoints[PRETRAINED_FILE].version and version not in seen
+            seen.add(version)
+            weights = model.state_dict()
+            assert any(not torch.equal(weights[k], base[k]) for k in base)
+    assert bundle.judge("pour")[0] is bundle.pretrained  # no pour in the data: the pre-trained one judges
+
+
+def test_model_json_says_what_made_the_models(trained, inputs):
+    _, info, heard = trained
+    assert info["preset"]["name"] == "tiny" and info["seed"] == 1 and info["window"] == WINDOW
+    assert info["data"]["random"]["path"] == str(inputs[0].path) and info["data"]["random"]["episodes"] == 4
+    assert info["data"]["demos"] == {
+        "path": "demos",
+        "seed": 1,
+        "demos": 2,
+        "samples": info["data"]["demos"]["samples"],
+    }
+    assert 0.0 <= info["segmentation"]["accuracy"] <= 1.0
+    assert set(info["timing"]) == {f"{s}_s" for s in STAGES} | {"total_s"}
+    pick = info["files"][model_file("pick", "executions")]
+    assert pick["windows"] > pick["positives"] > 0 and "loss" in pick["metrics"]
+    assert [p.stage for p in heard if p.step == p.total] == [
+        "action",
+        "reptile",
+        "demos",
+        "executions",
+        "scratch",
+    ]
+
+
+def test_a_resumed_run_ends_with_the_weights_of_an_uninterrupted_one(trained, inputs, tmp_path):
+    _, info, _ = trained
+
+    def kill_in_reptile(p):
+        if p.stage == "reptile" and p.step == 15:
+            raise Stop
+
+    with pytest.raises(Stop):
+        train_bundle(*inputs, tmp_path, TINY, seed=1, progress=kill_in_reptile, **CONFIGS)
+    assert load_checkpoint(tmp_path / PRETRAINED_FILE).step == 10
+    with pytest.raises(DetectorError, match="not empty; choose another --out, --resume"):
+        prepare_model_dir(tmp_path)
+    resumed = train_bundle(
+        *inputs, prepare_model_dir(tmp_path, resume=True), TINY, seed=1, resume=True, **CONFIGS
+    )
+    assert resumed["versions"] == info["versions"]
+
+
+def test_a_directory_in_the_way_is_refused_naming_what_to_do(tmp_path):
+    (tmp_path / "notes.txt").write_text("mine")
+    with pytest.raises(DetectorError, match="not a model directory, so --force leaves it alone"):
+        prepare_model_dir(tmp_path, force=True)
+    with pytest.raises(DetectorError, match="choose one"):
+        prepare_model_dir(tmp_path, resume=True, force=True)
+    (tmp_path / PRETRAINED_FILE).write_text("")
+    assert not any(prepare_model_dir(tmp_path, force=True).iterdir())
+
+
+def test_demonstrations_of_other_features_are_refused(inputs, tmp_path):
+    data, demos = inputs
+    other = demos._replace(manifest={**demos.manifest, "features": FEATURES[::-1]})
+    with pytest.raises(DatasetError, match="demonstrations' features differ"):
+        train_bundle(data, other, tmp_path, TINY, **CONFIGS)
