@@ -16,6 +16,8 @@ from rich.table import Table
 
 from cli.console import progress, refuse
 from cli.detector.collect import DEFAULT_DATA, DEFAULT_DEMOS
+from cli.detector.evaluate.command import evaluate
+from cli.detector.train import train
 
 __all__ = ["detector_app", "register"]
 
@@ -123,6 +125,10 @@ def demos(
         table.add_row(str(entry["index"]), str(entry["samples"]), speeds, segments)
     out.print(table)
     out.print(f"{n} demonstrations, {manifest['timing']['wall_s']:.0f} s wall -> {directory}")
+
+
+detector_app.command("train")(train)
+detector_app.command("eval")(evaluate)
 
 
 def register(app: typer.Typer) -> None:
