@@ -282,6 +282,9 @@ def _reactivity(work: Path) -> Iterator[tuple[Bus, str]]:
     with private_router(work) as router:
         args = [PYTHON, "-m", "services.reactivity", "--router", router, "--set", "builtin_library=false"]
         args += ["--set", f"library=['{_bench_library(work)}']", "--set", "selection_window_s=0"]
+        # A deviation here is an object put 5 cm off for one sample (5 m/s): the request must not wait
+        # for it to settle, which is what a flung object's reaction does.
+        args += ["--set", "settle_s=0"]
         with Proc(args, work / "reactivity.log"), Bus(BusConfig(router=router), "sim", "bench") as bus:
             wait_for(lambda: ("sim", "reactivity") in bus.alive(), timeout=15)
             time.sleep(0.3)

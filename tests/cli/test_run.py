@@ -116,7 +116,7 @@ def test_a_refused_scenario_file_exits_2_with_file_line_and_field_and_starts_not
 
 def test_the_stack_gets_the_scenarios_scene_seed_mode_rts_and_recording():
     settings = stack_settings(load(find("coaster")), mode="open_loop", seed=7, recording="r.mcap")
-    clocked = 'clocked=["executor", "reactivity", "planner"]'
+    clocked = 'clocked=["executor", "reactivity", "planner", "detector"]'
     assert settings["twin"] == ["clock=lockstep", clocked, "scene=coaster", "seed=7"]
     assert settings["executor"] == ["mode=open_loop"]
     assert settings["planner"] == ["clocked=true"]

@@ -99,8 +99,13 @@ def health_pid(bus: Bus, service: str) -> int | None:
 
 
 def every_service_ready(stack) -> bool:
-    """A service can be alive yet degraded until its inputs arrive (the planner until the twin's world)."""
-    return all(s["health"]["state"] == "ready" for s in stack.status()["services"].values())
+    """A service can be alive yet degraded until its inputs arrive (the planner until the twin's world);
+    the detector of a fresh clone stays degraded, saying it has no model, and its stack still comes up."""
+    services = stack.status()["services"]
+    detector = services.pop("detector")["health"]
+    no_model = detector["state"] == "degraded" and "no model" in detector["reason"]
+    others = all(s["health"]["state"] == "ready" for s in services.values())
+    return others and (detector["state"] == "ready" or no_model)
 
 
 def test_up_brings_every_process_alive_and_down_leaves_nothing(stack):
