@@ -246,7 +246,9 @@ def test_killing_reactivity_holds_the_robot_still_and_its_restart_resumes_the_ru
         plan_id = request_plan(s)
         s.traffic.step_started("a0.reach")
         s.procs["reactivity"].signal(signal.SIGKILL)
-        wait_for(lambda: "reactivity is not alive" in health(s).reason, timeout=10)
+        # The router sees the killed process's link close at once, or at the latest when zenoh's
+        # transport lease (10 s) runs out without keep-alives: wait past that.
+        wait_for(lambda: "reactivity is not alive" in health(s).reason, timeout=20)
         assert health(s).state == "degraded"
         held = s.traffic.wait(
             lambda: next((e for e in reversed(s.traffic.expected) if e.holding), None), what="holding"
@@ -282,7 +284,7 @@ def test_teleop_error_pauses_the_run_and_rtamp_teleop_resume_continues_it(module
     library = ("builtin_library=false", f"library=['{_pause_library(tmp_path)}']")
     with stack(module, reactivity=library) as s:
         plan_id = request_plan(s)
-        s.traffic.step_started("a0.approach")
+        s.traffic.step_started("a0.reach")
         inject(s, SetEStop(pressed=True))
         request = s.traffic.wait(lambda: s.traffic.requests and s.traffic.requests[0], what="a request")
         # The twin runs on while the test's injection travels (under load, as far as the pull): the request
