@@ -11,7 +11,6 @@ the module; each run resets the twin's episode first.
 
 from __future__ import annotations
 
-import threading
 import uuid
 from collections.abc import Callable, Iterator
 from pathlib import Path
@@ -58,6 +57,7 @@ from services.detector.config import DETECT_LABELS, DetectModelConfig, Supervise
 from services.detector.training import train_supervised
 from services.detector.windows import sliding_windows
 from tests.services.detector.test_judge import FEATURES, LABELS, TASK, TINY, drop, new_recorder, tiny_model
+from tests.traffic import Traffic as Watched
 
 START_S = 60.0
 RUN_S = 90.0
@@ -77,23 +77,14 @@ def _header() -> Header:
     return Header(robot="sim", seq=0, stamp_ns=0)
 
 
-class Traffic:
-    """What the test watches, in arrival order, under one condition."""
+WATCHED = (VERDICT, REACTION, PLAN_EVENT, STEP_EVENT, EXPECTED, OUTCOME, MONITOR_STATUS)
+
+
+class Traffic(Watched):
+    """What the test watches: every message of its topics, per type."""
 
     def __init__(self, bus: Bus) -> None:
-        self.cond = threading.Condition()
-        self.got: dict[type, list] = {}
-        for topic in (VERDICT, REACTION, PLAN_EVENT, STEP_EVENT, EXPECTED, OUTCOME, MONITOR_STATUS):
-            self.got[topic.type] = []
-            bus.subscribe(topic, self._into(self.got[topic.type]))
-
-    def _into(self, into: list) -> Callable[[msgspec.Struct], None]:
-        def add(msg: msgspec.Struct) -> None:
-            with self.cond:
-                into.append(msg)
-                self.cond.notify_all()
-
-        return add
+        super().__init__(bus, WATCHED, RUN_S)
 
     def of(self, kind: type, predicate: Callable[[msgspec.Struct], bool] = lambda m: True) -> list:
         with self.cond:
@@ -103,12 +94,6 @@ class Traffic:
         """The messages of ``kind`` after the first ``mark`` of them."""
         with self.cond:
             return self.got[kind][mark:]
-
-    def wait(self, predicate: Callable[[], object], what: str, timeout: float = RUN_S) -> object:
-        with self.cond:
-            found = self.cond.wait_for(predicate, timeout)
-        assert found, f"timed out after {timeout} s waiting for {what}"
-        return found
 
     def first(self, kind: type, predicate: Callable[[msgspec.Struct], bool], what: str, mark: int = 0):
         """Wait for the first message of ``kind`` (after the first ``mark``) that ``predicate`` accepts."""

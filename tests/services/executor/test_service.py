@@ -14,9 +14,8 @@ import os
 import signal
 import subprocess
 import sys
-import threading
 import uuid
-from collections.abc import Callable, Iterator
+from collections.abc import Iterator
 from contextlib import ExitStack, contextmanager
 from pathlib import Path
 from typing import NamedTuple
@@ -64,6 +63,7 @@ from common.topics import (
     health_topic,
 )
 from services.reactivity.library import BUILTIN_DIR
+from tests.traffic import Traffic as Watched
 
 RTAMP = str(Path(sys.executable).parent / "rtamp")
 UNPLUG = [Fact("disconnected", ("plug",))]
@@ -76,48 +76,25 @@ PAUSE_RT = {
     "reaction": {"trigger": ["teleop.error"]},
     "parameters": {"default": {"debounce_s": 0.0}},
 }
+WATCHED = (PLAN_EVENT, STEP_EVENT, EXPECTED, OBSERVED, JOINT_COMMAND, OPERATOR_REQUEST, OUTCOME)
 
 
 def _header() -> Header:
     return Header(robot="sim", seq=0, stamp_ns=0)
 
 
-class Traffic:
-    """Everything the test watches, in arrival order, under one condition."""
+class Traffic(Watched):
+    """Everything the test watches, under the names its tests read."""
 
     def __init__(self, bus: Bus) -> None:
-        self.cond = threading.Condition()
-        self.plan_events: list[PlanEvent] = []
-        self.step_events: list[StepEvent] = []
-        self.expected: list[ExpectedState] = []
-        self.observed: list[ObservedState] = []
-        self.segments: list[JointTrajectorySegment] = []
-        self.requests: list[OperatorRequest] = []
-        self.outcomes: list[Outcome] = []
-        for topic, into in (
-            (PLAN_EVENT, self.plan_events),
-            (STEP_EVENT, self.step_events),
-            (EXPECTED, self.expected),
-            (OBSERVED, self.observed),
-            (JOINT_COMMAND, self.segments),
-            (OPERATOR_REQUEST, self.requests),
-            (OUTCOME, self.outcomes),
-        ):
-            bus.subscribe(topic, self._into(into))
-
-    def _into(self, into: list) -> Callable[[msgspec.Struct], None]:
-        def add(msg: msgspec.Struct) -> None:
-            with self.cond:
-                into.append(msg)
-                self.cond.notify_all()
-
-        return add
-
-    def wait(self, predicate: Callable[[], object], timeout: float = RUN_S, what: str = "") -> object:
-        with self.cond:
-            found = self.cond.wait_for(predicate, timeout)
-        assert found, f"timed out after {timeout} s waiting for {what or predicate}"
-        return found
+        super().__init__(bus, WATCHED, RUN_S)
+        self.plan_events: list[PlanEvent] = self.got[PlanEvent]
+        self.step_events: list[StepEvent] = self.got[StepEvent]
+        self.expected: list[ExpectedState] = self.got[ExpectedState]
+        self.observed: list[ObservedState] = self.got[ObservedState]
+        self.segments: list[JointTrajectorySegment] = self.got[JointTrajectorySegment]
+        self.requests: list[OperatorRequest] = self.got[OperatorRequest]
+        self.outcomes: list[Outcome] = self.got[Outcome]
 
     def plan_event(self, event: str, plan_id: str = "") -> PlanEvent:
         def found() -> PlanEvent | None:
@@ -191,7 +168,7 @@ def stack(module: Module, *, clocked: str = "[executor, reactivity]", reactivity
         for name, proc in procs.items():
             _wait_alive(module.bus, proc, name)
         traffic = Traffic(module.bus)
-        traffic.wait(lambda: len(traffic.expected) > 3, START_S, "the executor's expected states")
+        traffic.wait(lambda: len(traffic.expected) > 3, "the executor's expected states", START_S)
         yield Stack(module.router, module.bus, traffic, procs, module.log_dir)
 
 
