@@ -8,6 +8,7 @@ is summarised. The end-to-end scenarios issue turns this into a paper scenario.
 
 from __future__ import annotations
 
+import os
 import time
 from pathlib import Path
 from typing import Annotated
@@ -15,7 +16,7 @@ from typing import Annotated
 import typer
 from rich.console import Console
 
-from cli import recording, stack
+from cli import recording, stack, watchdog
 from cli.graph import DEFAULT_GRAPH
 from common.procs import free_port
 
@@ -43,6 +44,7 @@ def demo(
     router = router or f"tcp/127.0.0.1:{free_port()}"
     out.rule("rtamp up")
     stack.up(router=router, robot=robot, run_dir=run_dir, graph=DEFAULT_GRAPH, swap=[], timeout=30.0)
+    guard = watchdog.spawn(run_dir, owner=os.getpid())  # takes the stack down should this be killed
     try:
         out.print(f"recording for {seconds:g} s ...")
         time.sleep(seconds)
@@ -51,6 +53,7 @@ def demo(
     finally:
         out.rule("rtamp down")
         stack.down(run_dir=run_dir)
+        watchdog.reap(guard)
     path = newest_recording(run_dir)
     if path is None:
         out.print(f"[red]no recording was written in {run_dir / 'recordings'}[/red]")

@@ -21,8 +21,10 @@ from __future__ import annotations
 
 import contextlib
 import json
+import os
 import queue
 import shlex
+import subprocess
 import sys
 import time
 from collections.abc import Iterator
@@ -35,7 +37,7 @@ from rich.console import Console
 from rich.table import Table
 
 from cli import graph as graph_mod
-from cli import plots, stack
+from cli import plots, stack, watchdog
 from cli.console import NO_STACK, USAGE, err
 from cli.options import bus_config
 from cli.scenario import MODES, Episode, Loaded, RunResult, Scenario, find, load, shipped
@@ -230,7 +232,9 @@ def _quiet(enabled: bool) -> Iterator[None]:
 
 @contextlib.contextmanager
 def own_stack(run_dir: Path, robot: str, settings: dict[str, list[str]], *, quiet: bool) -> Iterator[str]:
-    """A stack brought up for the run (``rtamp up`` with the settings), taken down after; its router."""
+    """A stack brought up for the run (``rtamp up`` with the settings), taken down after; its router.
+
+    A :mod:`cli.watchdog` takes it down should this process die without doing so (a SIGKILL)."""
     router = f"tcp/127.0.0.1:{free_port()}"
     try:
         with _quiet(quiet):
@@ -244,11 +248,15 @@ def own_stack(run_dir: Path, robot: str, settings: dict[str, list[str]], *, quie
             )
     except typer.Exit:  # `rtamp up` said why (and stopped what had started)
         raise typer.Exit(NO_STACK) from None
+    guard: subprocess.Popen[bytes] | None = None
     try:
+        guard = watchdog.spawn(run_dir, owner=os.getpid())
         yield router
     finally:
         with _quiet(True):
             stack.down(run_dir=run_dir)
+        if guard is not None:
+            watchdog.reap(guard)
 
 
 @contextlib.contextmanager

@@ -32,6 +32,7 @@ __all__ = [
     "StackDir",
     "StackDown",
     "StackState",
+    "daemon_pid",
     "pid_alive",
     "render_config",
     "start",
@@ -241,7 +242,8 @@ def _wait_gone(pids: list[int], timeout: float) -> list[int]:
         time.sleep(0.05)
 
 
-def _daemon_pid(stack: StackDir) -> int:
+def daemon_pid(stack: StackDir) -> int:
+    """supervisord's pid from its pid file (0 when there is none): the stack's identity while it runs."""
     with contextlib.suppress(OSError, ValueError):
         return int(stack.pidfile.read_text().strip())
     return 0
@@ -272,7 +274,7 @@ def _stop_group(stack: StackDir, names: list[str], timeout: float) -> None:
 def stop(stack: StackDir, timeout: float = 15.0) -> list[int]:
     """Stop the programs in reverse priority, then supervisord; returns the pids it had to SIGKILL."""
     children = [info["pid"] for info in stack.processes() if info["pid"]]
-    daemon = _daemon_pid(stack) or stack.rpc().getPID()
+    daemon = daemon_pid(stack) or stack.rpc().getPID()
     with contextlib.suppress(OSError, xmlrpc.client.Fault):
         for names in _priority_groups(stack):
             _stop_group(stack, names, _STOPWAIT_S + 1)
