@@ -15,6 +15,10 @@ list|check|schema`` show, lint and describe scenario files.
 
 Exit status: 0 the scenario succeeded, 1 it did not, 2 the scenario file (or
 an option) is refused, 3 the stack did not come up or answer.
+
+The scenario modules (their loader builds the twin's scenes: MuJoCo, Pinocchio) and the plots
+(matplotlib) are imported by the functions that use them: ``rtamp`` imports this module for every
+command, ``--help`` included, and needs only the options.
 """
 
 from __future__ import annotations
@@ -29,7 +33,7 @@ import sys
 import time
 from collections.abc import Iterator
 from pathlib import Path
-from typing import Annotated
+from typing import TYPE_CHECKING, Annotated
 
 import msgspec
 import typer
@@ -37,10 +41,9 @@ from rich.console import Console
 from rich.table import Table
 
 from cli import graph as graph_mod
-from cli import plots, stack, watchdog
+from cli import stack, watchdog
 from cli.console import NO_STACK, USAGE, err
 from cli.options import bus_config
-from cli.scenario import MODES, Episode, Loaded, RunResult, Scenario, find, load, shipped
 from common.bus import Bus, Publisher
 from common.errors import BusError, ConfigError, RtampError
 from common.messages import ObservedState
@@ -71,6 +74,9 @@ from common.topics import (
     Topic,
     robot_pattern,
 )
+
+if TYPE_CHECKING:
+    from cli.scenario import Episode, Loaded, RunResult
 
 __all__ = ["own_stack", "recording", "register", "run_episode", "show", "stack_settings"]
 
@@ -126,6 +132,8 @@ def run_episode(
     """Run one episode of ``loaded`` on the stack behind ``bus``; the result (never raises for a run
     that goes wrong: the result's ``errors`` say what happened). Its subscriptions and publishers
     are gone afterwards, so one bus can run episode after episode."""
+    from cli.scenario import Episode
+
     scenario = loaded.scenario
     seed = scenario.seed if seed is None else seed
     episode = Episode(loaded, mode=mode or scenario.mode, seed=seed, robot=bus.robot)
@@ -278,6 +286,8 @@ def recording(bus: Bus, path: Path) -> Iterator[None]:
 
 
 def _load(name: str) -> Loaded:
+    from cli.scenario import find, load
+
     try:
         return load(find(name))
     except ConfigError as error:  # ScenarioError included
@@ -307,6 +317,9 @@ def run(
     timeout: Annotated[float, typer.Option(help="wall seconds the whole episode may take")] = 900.0,
 ) -> None:
     """Run one episode of SCENARIO and show its outcome, reactions and latencies."""
+    from cli import plots
+    from cli.scenario import MODES
+
     loaded = _load(scenario)
     mode = mode or loaded.scenario.mode
     if mode not in MODES:
@@ -436,6 +449,8 @@ scenario_app = typer.Typer(help="List, check and describe scenario files.", no_a
 @scenario_app.command("list")
 def list_scenarios() -> None:
     """The shipped scenarios (deploy/scenarios/)."""
+    from cli.scenario import load, shipped
+
     table = Table("scenario", "scene", "mode", "perturbations", "description")
     for path in shipped():
         s = load(path).scenario
@@ -447,6 +462,8 @@ def list_scenarios() -> None:
 @scenario_app.command("check")
 def check(files: Annotated[list[str], typer.Argument(help="scenario files or shipped names")]) -> None:
     """Validate scenario files; exit 2 with file:line: field: what was expected."""
+    from cli.scenario import find, load
+
     bad = 0
     for name in files:
         try:
@@ -469,6 +486,8 @@ def plot_logs(
     ],
 ) -> None:
     """Overlay runs of one scenario in its Fig. 4 plot (without and with reactions)."""
+    from cli import plots
+
     loaded = _load(scenario)
     missing = [str(log) for log in logs if not log.is_file()]
     if missing:
@@ -481,6 +500,8 @@ def plot_logs(
 @scenario_app.command("schema")
 def schema() -> None:
     """The JSON Schema of a scenario file (for editors that complete YAML)."""
+    from cli.scenario import Scenario
+
     print(json.dumps(msgspec.json.schema(Scenario), indent=2))
 
 

@@ -1,14 +1,14 @@
 """The watchdog of a stack a command owns: it takes the stack down when its owner dies without doing so.
 
 A command that brings a stack up for itself (``rtamp run``, ``rtamp lfd run``, a campaign worker, all
-through :func:`cli.run.own_stack`, and ``rtamp demo``) takes it down in a ``finally``; a SIGKILL (a test's timeout, ``kill -9``,
-a terminal that crashes) skips that, and supervisord, a daemon, would keep the whole stack running for
-ever. So each starts this small process once the stack is up: in a session of its own (a kill of
-the owner's process group leaves it be), it looks every :data:`POLL_S` whether the owner and the stack's
-supervisord still run. The stack gone (the owner took it down): it exits at once. The owner gone and the
-stack still up: it stops the stack as ``rtamp down`` does, and exits. It writes what it did and why to
-``<run dir>/stack/watchdog.log``. A stack brought up with ``rtamp up`` has none: it runs until
-``rtamp down``.
+through :func:`cli.run.own_stack`, and ``rtamp demo``) takes it down in a ``finally``; a SIGKILL (a test's
+timeout, ``kill -9``, a terminal that crashes) skips that, and supervisord, a daemon, would keep the whole
+stack running for ever. So each starts this small process once the stack is up: in a session of its own (a
+kill of the owner's process group leaves it be), it looks every :data:`POLL_S` whether the owner and the
+stack's supervisord still run. The stack gone (the owner took it down): it exits at once. The owner gone and
+the stack still up: it stops the stack as ``rtamp down`` does, and exits. It writes what it did and why to
+``<run dir>/stack/watchdog.log``. A stack brought up with ``rtamp up`` has none: it runs
+until ``rtamp down``.
 
 Run as ``python -m cli.watchdog --owner PID --run-dir DIR``; it imports no more than the supervisor's
 control, so it starts in a fraction of a second.

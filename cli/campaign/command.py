@@ -8,6 +8,10 @@ only what is missing; then the report is written from every result
 option or a scenario file is refused (or ``--out`` holds another campaign), 3 the
 campaign stopped early: a stack did not come up, or Ctrl-C (what finished is kept;
 a rerun continues).
+
+The episodes, stacks and report (scenario loading, the twin's scenes, matplotlib) are imported by the
+functions that run the campaign, not here: ``rtamp`` imports this module for every command, ``--help``
+included, and needs only the options.
 """
 
 from __future__ import annotations
@@ -17,21 +21,21 @@ import json
 import sys
 import threading
 from pathlib import Path
-from typing import Annotated, Any
+from typing import TYPE_CHECKING, Annotated, Any
 
 import typer
 from rich.console import Console
 from rich.progress import Progress
 from rich.table import Table
 
-from cli.campaign.plan import Episode, plan
-from cli.campaign.report import write_report
-from cli.campaign.store import Record, Settings, Store, scenario_ref
-from cli.campaign.workers import run_all
 from cli.console import NO_STACK, err, progress, refuse
 from cli.options import Robot
-from cli.scenario import MODES, Loaded, find, load, shipped
 from common.errors import ConfigError
+
+if TYPE_CHECKING:
+    from cli.campaign.plan import Episode
+    from cli.campaign.store import Record, Settings, Store
+    from cli.scenario import Loaded
 
 __all__ = ["DEFAULT_EPISODES", "campaign", "register"]
 
@@ -47,6 +51,8 @@ def _names(values: list[str]) -> list[str]:
 
 
 def _scenarios(names: list[str]) -> list[Loaded]:
+    from cli.scenario import find, load, shipped
+
     chosen = names or [p.stem for p in shipped()]
     try:
         loaded = [load(find(name)) for name in chosen]
@@ -64,6 +70,8 @@ def _scenarios(names: list[str]) -> list[Loaded]:
 
 
 def _modes(values: list[str]) -> list[str]:
+    from cli.scenario import MODES
+
     modes = _names(values) or list(MODES)
     for mode in modes:
         if mode not in MODES:
@@ -73,6 +81,8 @@ def _modes(values: list[str]) -> list[str]:
 
 def default_out(settings: Settings) -> Path:
     """``runs/campaign/<scenarios>-<modes>-e<N>-c<M>-seed<S>``: the same options find their results."""
+    from cli.scenario import MODES, shipped
+
     names = [s.name for s in settings.scenarios]
     scenarios = "all" if names == [p.stem for p in shipped()] else "+".join(names)
     if len(scenarios) > 60:
@@ -98,6 +108,8 @@ def _line(record: Record) -> str:
 def _run(
     store: Store, pending: list[Episode], total: int, workers: int, robot: str, timeout: float
 ) -> list[str]:
+    from cli.campaign.workers import run_all
+
     lock = threading.Lock()
     with _progress() as bar:
         ok = sum(r.result.success for r in store.records)
@@ -165,6 +177,10 @@ def campaign(
     robot: Robot = "sim",
 ) -> None:
     """Run seeded, randomised episodes of the scenarios in every mode and write the robustness report."""
+    from cli.campaign.plan import plan
+    from cli.campaign.report import write_report
+    from cli.campaign.store import Settings, Store, scenario_ref
+
     chosen_modes = _modes(modes)
     loaded = _scenarios(_names(scenarios))
     settings = Settings(
