@@ -8,6 +8,10 @@ by the twin's ground truth afterwards, never assumed from the injection.
 ========================  =============  ====================================================================
 kind                      aims at        what the twin does (:mod:`services.twin.injection`)
 ========================  =============  ====================================================================
+``in_the_way``            move           the object to be picked slides 11-14 cm toward the hand while it
+                                         comes to the stand-off (10 cm short of the grasp): the hand runs
+                                         into it or is stopped short (a plug is grasped in its fixed
+                                         socket: nothing slides into that hand's way)
 ``missed_grasp``          pick           the object (a plug: its socket, which carries it) slides 6-9 cm
                                          away, beyond the fingertips, while the hand reaches in
 ``drop``                  transport,     the held object is pushed 6-9 cm out along the hand's approach
@@ -31,6 +35,7 @@ from typing import NamedTuple
 
 import numpy as np
 
+from common.errors import ConfigError
 from common.messages import (
     Action,
     InjectionKind,
@@ -78,6 +83,8 @@ def faults_for(actions: list[Action], movable: Collection[str]) -> list[Aim]:
     labels, aims = label_map(), []
     for index, action in enumerate(actions):
         steps = {step_name(action.id, s.id): s.id for s in action.steps}
+        if action.name == "pick":
+            aims.append(Aim("in_the_way", index, "move", steps["approach"]))
         if action.name in ("pick", "grasp"):
             aims.append(Aim("missed_grasp", index, "pick", steps["reach"]))
         for name, step_id in steps.items():
@@ -95,14 +102,25 @@ def faults_for(actions: list[Action], movable: Collection[str]) -> list[Aim]:
 
 
 def draw_fault(
-    rng: np.random.Generator, actions: list[Action], movable: Collection[str], approach: Sequence[float]
+    rng: np.random.Generator,
+    actions: list[Action],
+    movable: Collection[str],
+    approach: Sequence[float],
+    kinds: Collection[str] | None = None,
 ) -> Fault | None:
-    """One fault the plan allows, uniformly by aim, with its instant and size drawn; None if it allows none.
+    """One fault of ``kinds`` (default: any) the plan allows, uniformly by aim, with its instant and size
+    drawn; None if it allows none.
 
     ``approach`` is the hand's approach axis in the grasp-site frame (the planner's templates): a drop
     pushes the object along it, past the fingertips.
     """
-    aims = faults_for(actions, movable)
+    kinds = FAILURE_KINDS if kinds is None else kinds
+    unknown = [kinds] if isinstance(kinds, str) else sorted(set(kinds) - set(FAILURE_KINDS))
+    if unknown or not kinds:
+        raise ConfigError(
+            f"fault kinds must be a non-empty collection of {', '.join(FAILURE_KINDS)}; got {kinds!r}"
+        )
+    aims = [aim for aim in faults_for(actions, movable) if aim.kind in kinds]
     if not aims:
         return None
     aim = aims[int(rng.integers(len(aims)))]
@@ -126,6 +144,11 @@ def _slide(
 ) -> MoveObject:
     """``obj`` slides away horizontally (:func:`_horizontal`) over 0.2-0.5 s."""
     return MoveObject(obj, delta=_horizontal(rng, size, angle_deg), slide_s=float(rng.uniform(0.2, 0.5)))
+
+
+def _in_the_way(rng: np.random.Generator, obj: str, target: str, approach: np.ndarray) -> _Drawn:
+    """Toward the hand, past the stand-off, early enough in the approach that the hand meets it."""
+    return float(rng.uniform(0.1, 0.5)), _slide(rng, obj, (0.11, 0.14), (150.0, 180.0))
 
 
 def _missed_grasp(rng: np.random.Generator, obj: str, target: str, approach: np.ndarray) -> _Drawn:
@@ -162,13 +185,14 @@ def _stuck(rng: np.random.Generator, obj: str, target: str, approach: np.ndarray
     return 0.0, SetReleaseForce(obj, float(rng.uniform(150.0, 400.0)))
 
 
-_INJECTIONS = {
+_INJECTIONS = {  # in the order of the stored datasets' fault indices: append, never reorder
     "missed_grasp": _missed_grasp,
     "drop": _drop,
     "slip": _slip,
     "target_moved": _target_moved,
     "spill": _spill,
     "stuck": _stuck,
+    "in_the_way": _in_the_way,
 }
 FAILURE_KINDS = tuple(_INJECTIONS)
 """The kinds of failure the collector injects, in the manifest's order."""

@@ -13,11 +13,15 @@ from typer.testing import CliRunner
 from cli.detector.collect.collector import collect, prepare_out
 from cli.detector.collect.config import CollectConfig, DemoConfig
 from cli.detector.collect.demos import record_demos
-from cli.detector.collect.faults import FAILURE_KINDS
+from cli.detector.collect.episode import Recorder
+from cli.detector.collect.faults import FAILURE_KINDS, draw_fault
 from cli.detector.collect.store import DEMOS_FILE, MANIFEST, load_dataset, load_demos
+from cli.detector.collect.tasks import draw_task
 from cli.main import app
+from common.errors import ConfigError
 from services.detector.errors import DatasetError
 from services.detector.labels import IDLE, label_map
+from services.planner.templates import load_template_params
 
 PLUG = CollectConfig(episodes=2, seed=3, scenes={"plug": 1.0}, failure_rate=1.0, episodes_per_shard=1)
 """Two unplugging episodes, each with a fault: the shortest plans the collector makes."""
@@ -156,3 +160,20 @@ def test_a_shard_lacking_an_array_is_refused_naming_it(plug_data, tmp_path):
     with pytest.raises(DatasetError, match=rf"{shard.name}: lacks the arrays exec_success"):
         load_dataset(copy)
     assert plug_data.executions.rt is not None, "the collector records which RTs fired"
+
+
+def test_an_object_in_the_way_makes_the_move_to_it_fail_by_the_twins_ground_truth(hybrid):
+    recorder = Recorder(hybrid)
+    rng = np.random.default_rng(4)
+    plan = recorder.prepare(draw_task(rng, {"pour": 1.0}), plan_id="in-the-way")
+    approach = load_template_params().approach_axis
+    fault = draw_fault(rng, plan.actions, recorder.sim.scene.movable, approach, kinds=["in_the_way"])
+    assert (fault.kind, plan.actions[fault.action].name, fault.label) == ("in_the_way", "pick", "move")
+    episode = recorder.record(plan, fault=fault)
+    aimed = [e for e in episode.executions if e.fault == "in_the_way"]
+    assert len(aimed) == 1 and (aimed[0].label, aimed[0].action) == ("move", fault.action)
+    assert not aimed[0].success
+    assert "pushed" in aimed[0].reason or "from its goal" in aimed[0].reason
+    for kinds in (["fall"], [], "in_the_way"):
+        with pytest.raises(ConfigError, match="fault kinds must be a non-empty collection"):
+            draw_fault(rng, plan.actions, recorder.sim.scene.movable, approach, kinds=kinds)
