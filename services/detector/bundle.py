@@ -10,6 +10,7 @@ file                               holds
 ``detect-<label>-executions.pt``   it fine-tuned to ``<label>`` from success/failure-labelled executions
 ``scratch-<label>.pt``             the same architecture trained from scratch on the same data as above
 ``model.json``                     what made them: preset, seed, data, versions, metrics (written last)
+``run.json``                       the data the training run trains on (written first: a resume checks it)
 =================================  ==================================================================
 
 Only ``detect.pt`` is required: a label without a fine-tuned model is judged by the pre-trained one. A

@@ -43,7 +43,9 @@ __all__ = [
 ]
 
 FORMAT = "rtamp-detector-checkpoint"
-FORMAT_VERSION = 1
+FORMAT_VERSION = 2
+"""2: a downsampling model reads its windows back from their last sample (:func:`.models.read_samples`);
+version 1 read them from the first, so its weights learned other samples."""
 KEYS = (
     "model",
     "features",

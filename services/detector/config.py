@@ -101,7 +101,9 @@ class SupervisedConfig(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown
     """Plain supervised training (the Action Model; a Detect Model trained from scratch).
 
     Batches are drawn at random each step (no epochs), so a resumed run needs
-    only the step, the weights, the optimizer and the random states.
+    only the step, the weights, the optimizer and the random states; ``balanced``
+    draws the same number of windows of each class (a Detect Model's failures
+    are a few percent to a third of a label's executions).
     """
 
     steps: Positive = 300
@@ -109,6 +111,7 @@ class SupervisedConfig(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown
     lr: LearningRate = 3e-4
     seed: int = 0
     save_every: Positive = 50
+    balanced: bool = False
     threads: Positive = 1
 
 
@@ -159,6 +162,11 @@ def _batched_fine_tune() -> FineTuneConfig:
     return FineTuneConfig(batch_size=128, balanced=True)
 
 
+def _balanced_scratch() -> SupervisedConfig:
+    """A Detect Model from scratch: supervised training's default counts, in balanced batches."""
+    return SupervisedConfig(balanced=True)
+
+
 class Preset(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_fields=True):
     """Everything a training run counts: model downsampling, the dataset's window stride, the loops.
 
@@ -169,7 +177,8 @@ class Preset(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_fields=Tr
     in the default dataset, so each of its steps draws a batch (a full batch of
     1,700 windows took 4 s a step). ``end_windows`` windows of each execution at its
     end, ``end_spacing`` samples apart (the last is the judged one), are the outcome
-    tasks' and the executions' fine-tuning examples.
+    tasks' and the executions' fine-tuning examples. ``scratch`` trains the same
+    architecture from random weights on those examples, for comparison.
     """
 
     name: str
@@ -179,6 +188,7 @@ class Preset(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_fields=Tr
     reptile: ReptileConfig
     fine_tune: FineTuneConfig
     fine_tune_executions: FineTuneConfig = msgspec.field(default_factory=_batched_fine_tune)
+    scratch: SupervisedConfig = msgspec.field(default_factory=_balanced_scratch)
     end_windows: Positive = 4
     end_spacing: Positive = 10
 
@@ -199,6 +209,7 @@ PRESETS: dict[str, Preset] = {
         action=SupervisedConfig(steps=120, save_every=40),
         reptile=ReptileConfig(iterations=400, save_every=100),
         fine_tune=FineTuneConfig(),
+        scratch=SupervisedConfig(steps=120, save_every=40, balanced=True),
     ),
     "paper": Preset(
         name="paper",
@@ -209,6 +220,7 @@ PRESETS: dict[str, Preset] = {
             iterations=50_000, inner_steps=2, inner_lr=1e-2, shots=16, outer_step=1e-3, save_every=1000
         ),
         fine_tune=FineTuneConfig(steps=10, lr=1e-2),
+        scratch=SupervisedConfig(steps=20_000, batch_size=256, lr=3e-4, save_every=500, balanced=True),
     ),
 }
 

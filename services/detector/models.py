@@ -28,6 +28,7 @@ __all__ = [
     "configure_cpu",
     "gradient_step",
     "probabilities",
+    "read_samples",
 ]
 
 
@@ -54,15 +55,27 @@ class Normalizer(nn.Module):
         self.register_buffer("mean", torch.zeros(n_features))
         self.register_buffer("std", torch.ones(n_features))
 
-    def fit(self, x: torch.Tensor) -> None:
-        """Take the statistics of windows ``x`` (N, T, F)."""
-        flat = x.reshape(-1, x.shape[-1]).double()
-        std = flat.std(dim=0, unbiased=False)
-        self.mean.copy_(flat.mean(dim=0).float())
+    def fit(self, x: torch.Tensor, chunk: int = 1 << 16) -> None:
+        """Take the statistics of windows ``x`` (N, T, F): two passes in float64 over ``chunk`` samples
+        at a time, since a float64 copy of all windows at once (600 episodes: 2.6 GB of float32
+        windows) doubled a training run's memory."""
+        flat = x.reshape(-1, x.shape[-1])
+        mean = sum(c.double().sum(dim=0) for c in flat.split(chunk)) / len(flat)
+        var = sum(((c.double() - mean) ** 2).sum(dim=0) for c in flat.split(chunk)) / len(flat)
+        std = var.sqrt()
+        self.mean.copy_(mean.float())
         self.std.copy_(torch.where(std > 1e-6, std, torch.ones_like(std)).float())
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         return (x - self.mean) / self.std
+
+
+def read_samples(x: torch.Tensor, downsample: int) -> torch.Tensor:
+    """Every ``downsample``-th sample of windows ``x`` (B, T, F), counted back from the last: the Detect
+    Model's verdict is about a window's last sample, so that one is always read (from the first, with
+    200 and 4, sample 199 was not). The Action Model's windows are labelled by their middle sample,
+    which this reads too at the presets' 200 and 4 (99 = 199 - 25 * 4)."""
+    return x[:, (x.shape[1] - 1) % downsample :: downsample]
 
 
 def _fc_block(n_in: int, n_out: int) -> nn.Sequential:
@@ -91,7 +104,7 @@ class ActionModel(nn.Module):
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         """Logits (B, n_labels) of windows ``x`` (B, window, n_features)."""
-        x = self.normalizer(x[:, :: self.config.downsample])
+        x = self.normalizer(read_samples(x, self.config.downsample))
         _, (h, _) = self.lstm(x)
         last = torch.cat([h[-2], h[-1]], dim=1)  # the top layer's forward and backward states
         return self.out(self.dropout(self.blocks(last)))
@@ -125,7 +138,7 @@ class DetectModel(nn.Module):
 
     def forward(self, x: torch.Tensor) -> torch.Tensor:
         """Logits (B, n_labels) of windows ``x`` (B, window, n_features)."""
-        x = self.project(self.normalizer(x[:, :: self.config.downsample])) + self.positions
+        x = self.project(self.normalizer(read_samples(x, self.config.downsample))) + self.positions
         return self.out(self.encoder(x).mean(dim=1))
 
 

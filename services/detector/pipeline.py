@@ -9,18 +9,23 @@ The stages, in order, each into its file of the model directory (:mod:`.bundle`)
    on its segments, end phase 1 (``detect-<label>.pt``; the seed's way);
 4. per label, it fine-tuned on the executions' end windows, 1 where it succeeded, in class-balanced
    batches (``detect-<label>-executions.pt``);
-5. per label, the same architecture trained from scratch on the same windows and labels as 4, with the
-   Action Model's counts (``scratch-<label>.pt``: what Reptile adds, for evaluation);
+5. per label, the same architecture trained from scratch on the same windows and labels as 4, in
+   balanced batches too, for the preset's ``scratch`` steps (``scratch-<label>.pt``: what Reptile adds,
+   for evaluation);
 6. ``model.json``, last: preset, seed, data, model configs, per-file metrics, segmentation accuracy,
    wall time per stage.
 
 ``resume`` continues ``action.pt``, ``detect.pt`` and each ``scratch-<label>.pt`` from their checkpoints
-(a finished one is kept as it is); the fine-tunings (seconds) run again and give the same weights.
+(a finished one is kept as it is); the fine-tunings (seconds) run again and give the same weights. A
+run writes what it trains on to ``run.json`` when it starts, and a resume on other data is refused (the
+checkpoints refuse another preset or seed themselves); a directory from before ``run.json`` resumes on
+whatever data it is given.
 """
 
 from __future__ import annotations
 
 import dataclasses
+import json
 import shutil
 import time
 from collections.abc import Callable, Iterator
@@ -72,6 +77,9 @@ from services.detector.windows import END
 
 __all__ = ["STAGES", "StageProgress", "prepare_model_dir", "train_bundle"]
 
+RUN_FILE = "run.json"
+"""The data a model directory's run trains on, written when it starts."""
+
 STAGES = ("action", "reptile", "demos", "executions", "scratch")
 """The stages' names, as progress reports and ``model.json``'s timing give them."""
 
@@ -96,9 +104,10 @@ def prepare_model_dir(out: str | Path, *, resume: bool = False, force: bool = Fa
             raise DetectorError(
                 f"{out} is not empty; choose another --out, --resume to continue it or --force to replace it"
             )
-        if not (out / MANIFEST).is_file() and not any(out.glob("*.pt")):
+        if not any((out / name).is_file() for name in (MANIFEST, RUN_FILE)) and not any(out.glob("*.pt")):
             raise DetectorError(
-                f"{out} holds no .pt files nor {MANIFEST}: not a model directory, so --force leaves it alone"
+                f"{out} holds no .pt files, {MANIFEST} nor {RUN_FILE}: not a model directory, "
+                "so --force leaves it alone"
             )
         shutil.rmtree(out)
     out.mkdir(parents=True, exist_ok=True)
@@ -208,16 +217,16 @@ def _fine_tune(run: _Run, stage: Source, detect: TrainResult, examples: Examples
 
 
 def _scratch(run: _Run, config: DetectModelConfig, examples: Examples) -> None:
-    """Per label, a Detect Model trained from random weights on its examples with the Action Model's
-    counts; its checkpoint names the label it judges."""
-    steps = run.preset.action.steps
+    """Per label, a Detect Model trained from random weights on its examples (the preset's ``scratch``
+    counts, class-balanced batches like the fine-tuning's); its checkpoint names the label it judges."""
+    steps = run.preset.scratch.steps
     for k, (label, (x, y)) in enumerate(examples.items()):
         file = model_file(label, "scratch")
         result = train_supervised(
             config,
             x,
             y,
-            run.seeded(run.preset.action),
+            run.seeded(run.preset.scratch),
             features=run.features,
             labels=list(DETECT_LABELS),
             save_to=run.out / file,
@@ -277,6 +286,8 @@ def train_bundle(
         )
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
+    data_info = _data_info(data, demos, demos_path)
+    _claim(out, data_info, resume)
     (out / MANIFEST).unlink(missing_ok=True)
     run = _Run(out, preset, seed, resume, features, labels, _Clock(progress))
     window, stride = detect_config.window, preset.window_stride
@@ -303,13 +314,49 @@ def train_bundle(
         },
         "features": features,
         "labels": labels,
-        "data": _data_info(data, demos, demos_path),
+        "data": data_info,
         "files": run.files,
         "segmentation": found.segmentation,
         "timing": {**run.clock.seconds, "total_s": round(sum(run.clock.seconds.values()), 1)},
     }
     write_bundle_manifest(out, info)
     return read_bundle_manifest(out)
+
+
+_IDENTITY = {"random": ("seed", "episodes", "samples", "executions"), "demos": ("seed", "demos", "samples")}
+"""What identifies a run's data in ``run.json``: counts and seeds, not paths (one dataset has many)."""
+
+
+def _claim(out: Path, data_info: dict[str, Any], resume: bool) -> None:
+    """Record in ``out`` the data this run trains on; resuming, refuse data other than the run's."""
+    path = out / RUN_FILE
+    if resume and path.is_file():
+        started = _read_claim(path)
+        differs = [
+            f"{kind} {key} {started.get(kind, {}).get(key)!r} then, {data_info[kind][key]!r} now"
+            for kind, keys in _IDENTITY.items()
+            for key in keys
+            if started.get(kind, {}).get(key) != data_info[kind][key]
+        ]
+        if differs:
+            raise DetectorError(
+                f"{out} was started on other data, so --resume would mix two runs: "
+                + "; ".join(differs)
+                + " (pass that data, or --force to start again)"
+            )
+    partial = path.with_suffix(".partial")
+    partial.write_text(json.dumps(data_info, indent=1))
+    partial.replace(path)
+
+
+def _read_claim(path: Path) -> dict[str, Any]:
+    try:
+        started = json.loads(path.read_text())
+    except (OSError, ValueError) as error:
+        raise DetectorError(f"{path} is unreadable ({error}): --force to start the run again") from None
+    if not isinstance(started, dict):
+        raise DetectorError(f"{path} holds no run description: --force to start the run again")
+    return started
 
 
 def _data_info(data: RandomData, demos: DemoData, demos_path: str | Path | None) -> dict[str, Any]:

@@ -33,7 +33,7 @@ from torch import nn
 from services.detector.config import FineTuneConfig
 from services.detector.errors import DatasetError
 from services.detector.models import DetectModel, gradient_step
-from services.detector.windows import END, check_labels, check_windows
+from services.detector.windows import END, batch_index, check_labels, check_windows
 
 __all__ = [
     "NOT_AN_END",
@@ -193,11 +193,5 @@ def fine_tune_batch(
     half of each class (with replacement where a class has fewer: a label's few failures)."""
     if not 0 < batch_size < len(ys):
         return xs, ys
-    if balanced and 0 < int(ys.sum()) < len(ys):
-        half = batch_size // 2
-        classes = [np.flatnonzero(ys.numpy() == c) for c in (1, 0)]
-        index = np.concatenate([rng.choice(c, half, replace=len(c) < half) for c in classes])
-    else:
-        index = rng.choice(len(ys), batch_size, replace=False)
-    index = torch.from_numpy(index)
+    index = torch.from_numpy(batch_index(rng, ys.numpy(), batch_size, balanced))
     return xs[index], ys[index]

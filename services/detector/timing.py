@@ -17,7 +17,7 @@ import numpy as np
 import torch
 
 from services.detector.config import ActionModelConfig
-from services.detector.models import ActionModel, DetectModel
+from services.detector.models import ActionModel, DetectModel, read_samples
 
 __all__ = ["InferenceTiming", "inference_time"]
 
@@ -59,7 +59,7 @@ def inference_time(
     try:
         with torch.inference_mode():
             model_ms = _median_ms(model, inputs)
-            baseline_ms = _median_ms(lambda x: x[0, :: c.downsample] @ weight, inputs)
+            baseline_ms = _median_ms(lambda x: read_samples(x, c.downsample)[0] @ weight, inputs)
     finally:
         torch.set_num_threads(previous)
         model.train(was_training)

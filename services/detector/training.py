@@ -57,7 +57,7 @@ from services.detector.models import (
     gradient_step,
     probabilities,
 )
-from services.detector.windows import END, check_labels, check_windows
+from services.detector.windows import END, batch_index, check_labels, check_windows
 
 __all__ = [
     "Progress",
@@ -229,8 +229,8 @@ def train_supervised(
 
     ``x`` (N, window, F) float32, ``y`` (N,) int in [0, n_labels); ``features``
     and ``labels`` name the F inputs and the outputs and go into the checkpoint.
-    Each step draws ``batch_size`` windows without replacement and takes one
-    Adam step of cross-entropy on the logits.
+    Each step draws a batch (:func:`~.windows.batch_index`: ``batch_size`` windows, or
+    ``config.balanced`` as many of each class) and takes one Adam step of cross-entropy on the logits.
     """
     x = check_windows(x, window=model_config.window, n_features=model_config.n_features)
     y = check_labels(y, len(x), model_config.n_labels)
@@ -249,7 +249,7 @@ def train_supervised(
         run.start(xs, save_to, resume)
 
         def one_step() -> float:
-            index = torch.from_numpy(run.rng.choice(len(ys), min(config.batch_size, len(ys)), replace=False))
+            index = torch.from_numpy(batch_index(run.rng, y, config.batch_size, config.balanced))
             return gradient_step(run.model, run.optimizer, xs[index], ys[index])
 
         checkpoint, losses = run.loop(config.steps, one_step, save_to, progress)

@@ -24,6 +24,7 @@ from services.detector.errors import DatasetError
 __all__ = [
     "END",
     "PHASES",
+    "batch_index",
     "check_labels",
     "check_windows",
     "phase_of",
@@ -66,6 +67,20 @@ def check_labels(y: np.ndarray, n: int, n_labels: int, name: str = "labels") -> 
     if n and (y.min() < 0 or y.max() >= n_labels):
         raise DatasetError(f"{name} must lie in [0, {n_labels}); got values from {y.min()} to {y.max()}")
     return y.astype(np.int64, copy=False)
+
+
+def batch_index(rng: np.random.Generator, y: np.ndarray, size: int, balanced: bool = False) -> np.ndarray:
+    """Indices of one training batch of labels ``y``: ``size`` drawn without replacement, or
+    ``balanced`` ``size // classes`` (at least 1) of each class present, with replacement where a
+    class has fewer (a label's few failures). Classes come in descending order, the 1s of a binary
+    task first: the order the fine-tuning drew them in before this was shared, so its weights stay."""
+    if len(y) == 0:
+        raise DatasetError("no labelled windows to draw a batch from")
+    if not balanced:
+        return rng.choice(len(y), min(size, len(y)), replace=False)
+    classes = [np.flatnonzero(y == c) for c in np.unique(y)[::-1]]
+    share = max(1, size // len(classes))
+    return np.concatenate([rng.choice(c, share, replace=len(c) < share) for c in classes])
 
 
 def _trajectory(trajectory: np.ndarray) -> np.ndarray:

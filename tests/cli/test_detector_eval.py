@@ -138,15 +138,18 @@ def test_the_targets_judge_both_fine_tuned_methods_on_every_action():
         return {label: {"f1": v} if v is not None else {"not_measured": "no file"} for label, v in f1.items()}
 
     metrics = {
-        "finetuned": rows(pick=0.95, pour=None),
-        "finetuned_executions": rows(pick=0.85, pour=0.97),
-        "baseline": rows(pick=0.9, pour=0.99),
+        "finetuned": rows(pick=0.95, pour=None, pull=1.0),
+        "finetuned_executions": rows(pick=0.85, pour=0.97, pull=0.95),
+        "baseline": rows(pick=0.9, pour=0.99, pull=1.0),
     }
-    status = {t["target"]: t["status"] for t in targets(metrics, ["pick", "pour"], 0.5)}
+    status = {t["target"]: t["status"] for t in targets(metrics, ["pick", "pour", "pull"], 0.5)}
     demos, executions = "finetuned (fine-tuned from the demonstrations)", "finetuned_executions ("
     assert status[f"{demos} F1 >= 0.9 on pick"] == "PASS"
     assert status[f"{demos} F1 above the baseline's on pick"] == "PASS"
     assert status[f"{demos} F1 >= 0.9 on pour"] == "not measured"
     by_executions = {k: v for k, v in status.items() if k.startswith(executions)}
-    assert list(by_executions.values()) == ["FAIL", "FAIL", "PASS", "FAIL"]
-    assert status["inference <= 2.0 ms per window"] == "PASS" and len(status) == 9
+    assert list(by_executions.values()) == ["FAIL", "FAIL", "PASS", "FAIL", "PASS", "FAIL"]
+    assert status[f"{demos} F1 above the baseline's on pull"] == "PASS"  # both 1: nothing is above
+    detail = {t["target"]: t["detail"] for t in targets(metrics, ["pull"], 0.5)}
+    assert detail[f"{demos} F1 above the baseline's on pull"] == "both 1.000: tied at the ceiling"
+    assert status["inference <= 2.0 ms per window"] == "PASS" and len(status) == 13

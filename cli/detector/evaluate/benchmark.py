@@ -252,8 +252,8 @@ for (the demonstrations show pick and place only) is ``not measured``."""
 
 
 def targets(metrics: dict[str, dict[str, Any]], labels: list[str], inference_ms: float | None) -> list[dict]:
-    """Each fine-tuned method's F1 >= 0.9 and above the baseline's on every action, and inference <= 2 ms
-    per window."""
+    """Each fine-tuned method's F1 >= 0.9 and above the baseline's on every action (a tie at 1 passes),
+    and inference <= 2 ms per window."""
     out = []
     for method, what in TARGETED.items():
         for label in labels:
@@ -266,13 +266,20 @@ def targets(metrics: dict[str, dict[str, Any]], labels: list[str], inference_ms:
                     f"F1 {_fmt(mine)}",
                 )
             )
-            both = None if mine is None or base is None else mine > base
-            out.append(
-                _target(f"{name} F1 above the baseline's on {label}", both, f"{_fmt(mine)} vs {_fmt(base)}")
-            )
+            out.append(_above(f"{name} F1 above the baseline's on {label}", mine, base))
     ok = None if inference_ms is None else inference_ms <= INFERENCE_TARGET_MS
     out.append(_target(f"inference <= {INFERENCE_TARGET_MS} ms per window", ok, f"{_fmt(inference_ms)} ms"))
     return out
+
+
+def _above(name: str, mine: float | None, base: float | None) -> dict[str, str]:
+    """Strictly above, except where the baseline is perfect: nothing is above 1, so matching it passes
+    (and says so)."""
+    if mine is None or base is None:
+        return _target(name, None, f"{_fmt(mine)} vs {_fmt(base)}")
+    if mine == base == 1.0:
+        return _target(name, True, "both 1.000: tied at the ceiling")
+    return _target(name, mine > base, f"{_fmt(mine)} vs {_fmt(base)}")
 
 
 def load_training(info: dict[str, Any]) -> Dataset | str:

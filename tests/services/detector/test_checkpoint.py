@@ -130,8 +130,8 @@ def test_weights_that_do_not_fit_the_code_are_refused_naming_the_keys(tmp_path, 
 
 def test_another_format_version_or_a_foreign_file_is_refused(tmp_path, saved):
     data = torch.load(tmp_path / "action.pt", weights_only=True)
-    torch.save({**data, "format_version": 0}, tmp_path / "old.pt")
-    with pytest.raises(CheckpointError, match="format version 0; this code reads version 1"):
+    torch.save({**data, "format_version": 1}, tmp_path / "old.pt")
+    with pytest.raises(CheckpointError, match="format version 1; this code reads version 2"):
         load_checkpoint(tmp_path / "old.pt")
     torch.save({"weights": torch.zeros(2)}, tmp_path / "foreign.pt")
     with pytest.raises(CheckpointError, match="is not a detector checkpoint"):

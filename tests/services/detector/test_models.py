@@ -8,7 +8,7 @@ import torch
 
 from services.detector.config import ActionModelConfig, DetectModelConfig, SupervisedConfig
 from services.detector.errors import DatasetError
-from services.detector.models import ActionModel, DetectModel, probabilities
+from services.detector.models import ActionModel, DetectModel, Normalizer, probabilities, read_samples
 from services.detector.training import train_supervised
 from tests.services.detector.synthetic import FEATURES, LABELS
 
@@ -34,6 +34,33 @@ def test_downsampled_models_take_full_windows(action_config, detect_config):
     x = torch.randn(2, action_config.window, action_config.n_features)
     assert ActionModel(action_config)(x).shape == (2, action_config.n_labels)
     assert DetectModel(detect_config)(x).shape == (2, 2)
+
+
+@pytest.mark.parametrize(("window", "downsample"), [(200, 4), (200, 3), (41, 4), (7, 1)])
+def test_a_downsampled_window_is_read_back_from_its_last_sample(window, downsample):
+    x = torch.arange(window, dtype=torch.float32)[None, :, None]
+    read = read_samples(x, downsample)[0, :, 0]
+    assert read[-1] == window - 1 and len(read) == -(-window // downsample)
+    assert (read.diff() == downsample).all()
+
+
+def test_the_detect_model_sees_a_change_in_the_last_sample_alone(detect_config):
+    model = DetectModel(detect_config).eval()
+    x = torch.zeros(1, detect_config.window, detect_config.n_features)
+    moved = x.clone()
+    moved[0, -1] = 5.0
+    assert not torch.allclose(model(x), model(moved))
+
+
+def test_the_normalizer_takes_the_statistics_of_every_sample_however_it_is_chunked():
+    x = torch.randn(7, 40, 3) * torch.tensor([1e-3, 1.0, 50.0]) + torch.tensor([1.0, -2.0, 300.0])
+    x[..., 0] = 4.0  # a feature that never varies is passed through unscaled
+    normalizer = Normalizer(3)
+    normalizer.fit(x, chunk=33)
+    flat = x.reshape(-1, 3).double()
+    torch.testing.assert_close(normalizer.mean, flat.mean(0).float())
+    torch.testing.assert_close(normalizer.std[1:], flat.std(0, unbiased=False)[1:].float())
+    assert normalizer.std[0] == 1.0
 
 
 def test_probabilities_sum_to_one_and_leave_the_training_mode(action_config, windows):

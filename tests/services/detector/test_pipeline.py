@@ -4,6 +4,8 @@ weights; a directory in the way is refused."""
 
 from __future__ import annotations
 
+import dataclasses
+
 import pytest
 import torch
 
@@ -19,7 +21,7 @@ from services.detector.config import (
     SupervisedConfig,
 )
 from services.detector.errors import DatasetError, DetectorError
-from services.detector.pipeline import STAGES, prepare_model_dir, train_bundle
+from services.detector.pipeline import RUN_FILE, STAGES, prepare_model_dir, train_bundle
 from tests.services.detector.conftest import WINDOW
 from tests.services.detector.tiny import ACTIONS, FEATURES, write_tiny_dataset, write_tiny_demos
 
@@ -31,6 +33,7 @@ TINY = Preset(
     reptile=ReptileConfig(iterations=30, shots=4, save_every=10),
     fine_tune=FineTuneConfig(),
     fine_tune_executions=FineTuneConfig(batch_size=32),
+    scratch=SupervisedConfig(steps=40, lr=3e-3, save_every=20, balanced=True),
 )
 N_LABELS = 8
 CONFIGS = {
@@ -69,7 +72,8 @@ def test_a_run_writes_a_model_directory_the_bundle_loads(trained):
     assert set(bundle.tuned["demos"]) == found and found <= set(ACTIONS) and len(found) >= 3
     assert set(bundle.tuned["executions"]) == set(bundle.tuned["scratch"]) == set(ACTIONS)
     for label in ACTIONS:
-        assert load_checkpoint(out / model_file(label, "scratch")).action == label
+        scratch = load_checkpoint(out / model_file(label, "scratch"))
+        assert (scratch.action, scratch.step, scratch.training["balanced"]) == (label, 40, True)
     assert read_bundle_manifest(out) == info
     assert set(info["versions"]) == {p.name for p in out.glob("*.pt")}
 
@@ -128,6 +132,33 @@ def test_a_resumed_run_ends_with_the_weights_of_an_uninterrupted_one(trained, in
         *inputs, prepare_model_dir(tmp_path, resume=True), TINY, seed=1, resume=True, **CONFIGS
     )
     assert resumed["versions"] == info["versions"]
+
+
+def test_a_resume_on_other_data_is_refused_naming_what_differs(inputs, tmp_path):
+    data, demos = inputs
+
+    def kill_in_action(p):
+        if p.stage == "action" and p.step == 25:
+            raise Stop
+
+    with pytest.raises(Stop):
+        train_bundle(data, demos, tmp_path, TINY, seed=1, progress=kill_in_action, **CONFIGS)
+    config = {**data.manifest["config"], "seed": 9}
+    other = dataclasses.replace(data, manifest={**data.manifest, "config": config})
+    with pytest.raises(DetectorError, match=r"started on other data.*random seed 0 then, 9 now"):
+        train_bundle(other, demos, tmp_path, TINY, seed=1, resume=True, **CONFIGS)
+    assert load_checkpoint(tmp_path / "action.pt").step == 20
+    moved = dataclasses.replace(data, path=tmp_path / "elsewhere")  # the same data, found elsewhere
+    train_bundle(moved, demos, tmp_path, TINY, seed=1, resume=True, **CONFIGS)
+
+
+def test_a_run_that_left_only_its_run_file_is_refused_on_resume_if_unreadable_and_forced_away(
+    inputs, tmp_path
+):
+    (tmp_path / RUN_FILE).write_text("{not json")
+    with pytest.raises(DetectorError, match=r"run\.json is unreadable"):
+        train_bundle(*inputs, tmp_path, TINY, seed=1, resume=True, **CONFIGS)
+    assert not any(prepare_model_dir(tmp_path, force=True).iterdir())
 
 
 def test_a_directory_in_the_way_is_refused_naming_what_to_do(tmp_path):

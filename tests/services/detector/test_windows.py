@@ -8,6 +8,7 @@ import pytest
 from services.detector.errors import DatasetError
 from services.detector.windows import (
     END,
+    batch_index,
     check_labels,
     check_windows,
     phase_of,
@@ -54,3 +55,16 @@ def test_labels_out_of_range_or_of_the_wrong_count_are_refused():
         check_labels(np.array([0, 1]), 3, 3)
     with pytest.raises(DatasetError, match="must be integers"):
         check_labels(np.array([0.0, 1.0]), 2, 3)
+
+
+def test_a_balanced_batch_draws_as_many_of_each_class_however_rare():
+    y = np.array([0] * 95 + [1] * 4 + [2])
+    rng = np.random.default_rng(0)
+    index = batch_index(rng, y, 30, balanced=True)
+    assert np.bincount(y[index]).tolist() == [10, 10, 10]
+    assert y[index[:10]].tolist() == [2] * 10  # classes in descending order: a binary task's 1s first
+    assert len(batch_index(rng, y, 2, balanced=True)) == 3  # at least one of each class
+    plain = batch_index(rng, y, 30)
+    assert len(set(plain.tolist())) == 30 and np.bincount(y[plain])[0] > 20
+    with pytest.raises(DatasetError, match="no labelled windows"):
+        batch_index(rng, y[:0], 4, balanced=True)
