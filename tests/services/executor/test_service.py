@@ -236,7 +236,9 @@ def test_killing_reactivity_holds_the_robot_still_and_its_restart_resumes_the_ru
             still = [o for o in s.traffic.observed if settled <= o.header.stamp_ns <= settled + half_s]
             steps = {e.step_id for e in s.traffic.expected if e.header.stamp_ns >= held}
         assert len(still) >= 40 and max(_arm_speed(o, arm) for o in still) < 0.01
-        assert steps == {"a0.reach"}, "no step ended or began while reactivity was down"
+        # The hold comes when the executor learns of the loss (at once, or after zenoh's lease: the
+        # plan may have gone on meanwhile); from then on no step ends or begins.
+        assert len(steps) == 1, f"no step ended or began while reactivity was down: {steps}"
         s.start_reactivity()
         s.traffic.plan_event("finished", plan_id)
         done = outcome(s)
