@@ -8,7 +8,6 @@ is summarised. The end-to-end scenarios issue turns this into a paper scenario.
 
 from __future__ import annotations
 
-import os
 import time
 from pathlib import Path
 from typing import Annotated
@@ -30,6 +29,11 @@ def newest_recording(run_dir: Path) -> Path | None:
     return files[-1] if files else None
 
 
+def _down(run_dir: Path) -> None:
+    out.rule("rtamp down")
+    stack.down(run_dir=run_dir)
+
+
 def demo(
     run_dir: Annotated[Path, typer.Option("--run-dir", help="where the stack and its recording go")] = Path(
         "runs/demo"
@@ -44,16 +48,11 @@ def demo(
     router = router or f"tcp/127.0.0.1:{free_port()}"
     out.rule("rtamp up")
     stack.up(router=router, robot=robot, run_dir=run_dir, graph=DEFAULT_GRAPH, swap=[], timeout=30.0)
-    guard = watchdog.spawn(run_dir, owner=os.getpid())  # takes the stack down should this be killed
-    try:
+    with watchdog.watched(run_dir, lambda: _down(run_dir)):  # down even should this be killed
         out.print(f"recording for {seconds:g} s ...")
         time.sleep(seconds)
         out.rule("rtamp status")
         stack.status(as_json=False, run_dir=run_dir)
-    finally:
-        out.rule("rtamp down")
-        stack.down(run_dir=run_dir)
-        watchdog.reap(guard)
     path = newest_recording(run_dir)
     if path is None:
         out.print(f"[red]no recording was written in {run_dir / 'recordings'}[/red]")

@@ -25,6 +25,7 @@ import numpy as np
 
 from common.errors import RtampError
 from common.messages import (
+    PLAN_ENDS,
     CommandResult,
     ExpectedState,
     GripperCommand,
@@ -183,7 +184,7 @@ class Loop:
     def ended(self, plan_id: str) -> PlanEvent | None:
         """The event that ended ``plan_id`` (any of its revisions), if one did."""
         for event in reversed(self.plan_events):
-            if event.plan_id == plan_id and event.event in ("finished", "aborted", "failed", "preempted"):
+            if event.plan_id == plan_id and event.event in PLAN_ENDS:
                 return event
         return None
 

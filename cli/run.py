@@ -25,10 +25,8 @@ from __future__ import annotations
 
 import contextlib
 import json
-import os
 import queue
 import shlex
-import subprocess
 import sys
 import time
 from collections.abc import Iterator
@@ -141,7 +139,7 @@ def run_episode(
     subscribers = [bus.subscribe(t, lambda msg: inbox.put((msg, time.time_ns()))) for t in INPUTS]
     publishers: dict[type, Publisher] = {t.type: bus.publisher(t) for t in OUTPUTS}
     try:
-        _publish(publishers, episode.start(time.time_ns()))
+        publish_all(publishers, episode.start(time.time_ns()))
         _drive(episode, inbox, publishers, wall_timeout_s, progress)
     finally:
         for sub in subscribers:
@@ -176,7 +174,7 @@ def _drive(
             continue
         if isinstance(msg, ObservedState):
             last_observed = time.monotonic()
-        _publish(publishers, episode.handle(msg, wall_ns))
+        publish_all(publishers, episode.handle(msg, wall_ns))
         if episode.phase != phase:
             phase, phase_since = episode.phase, time.monotonic()
             if progress:
@@ -195,7 +193,8 @@ def _stalled_why(phase: str, waited: float) -> str:
     return f"{what} within {waited:.0f} s of wall time"
 
 
-def _publish(publishers: dict[type, Publisher], messages: list[msgspec.Struct]) -> None:
+def publish_all(publishers: dict[type, Publisher], messages: list[msgspec.Struct]) -> None:
+    """Publish each of ``messages`` on its type's publisher, stamped with its own sim time."""
     for msg in messages:
         pub = publishers[type(msg)]
         pub.publish(msgspec.structs.replace(msg, header=pub.header(msg.header.stamp_ns)))
@@ -204,20 +203,23 @@ def _publish(publishers: dict[type, Publisher], messages: list[msgspec.Struct]) 
 # -- the stack: its settings, brought up and down -------------------------------------------------------
 
 
+def lockstep_settings(scene: str, seed: int, recording: str) -> dict[str, list[str]]:
+    """The ``--set`` overrides that make a stack's twin run ``scene`` and clock its peers in lockstep,
+    and its recorder write ``recording``."""
+    return {
+        "twin": ["clock=lockstep", f"clocked={json.dumps(list(CLOCKED))}", f"scene={scene}", f"seed={seed}"],
+        "planner": ["clocked=true"],
+        "recorder": [f"file={recording}"],
+    }
+
+
 def stack_settings(loaded: Loaded, *, mode: str, seed: int, recording: str) -> dict[str, list[str]]:
     """The ``--set`` overrides per process that make a stack run this scenario (in lockstep)."""
     dirs = json.dumps([str(d) for d in loaded.library])
     return {
-        "twin": [
-            "clock=lockstep",
-            f"clocked={json.dumps(list(CLOCKED))}",
-            f"scene={loaded.scenario.scene}",
-            f"seed={seed}",
-        ],
+        **lockstep_settings(loaded.scenario.scene, seed, recording),
         "executor": [f"mode={mode}"],
-        "planner": ["clocked=true"],
         "reactivity": ["builtin_library=false", f"library={dirs}"],
-        "recorder": [f"file={recording}"],
     }
 
 
@@ -256,15 +258,13 @@ def own_stack(run_dir: Path, robot: str, settings: dict[str, list[str]], *, quie
             )
     except typer.Exit:  # `rtamp up` said why (and stopped what had started)
         raise typer.Exit(NO_STACK) from None
-    guard: subprocess.Popen[bytes] | None = None
-    try:
-        guard = watchdog.spawn(run_dir, owner=os.getpid())
+    with watchdog.watched(run_dir, lambda: _down(run_dir)):
         yield router
-    finally:
-        with _quiet(True):
-            stack.down(run_dir=run_dir)
-        if guard is not None:
-            watchdog.reap(guard)
+
+
+def _down(run_dir: Path) -> None:
+    with _quiet(True):
+        stack.down(run_dir=run_dir)
 
 
 @contextlib.contextmanager

@@ -37,6 +37,7 @@ __all__ = [
     "render_config",
     "start",
     "stop",
+    "wait_gone",
 ]
 
 _SOCKET_MAX = 100
@@ -233,7 +234,8 @@ def _signal_zero(pid: int) -> bool:
     return True
 
 
-def _wait_gone(pids: list[int], timeout: float) -> list[int]:
+def wait_gone(pids: list[int], timeout: float) -> list[int]:
+    """Wait until every one of ``pids`` has exited, at most ``timeout`` s; the ones still running."""
     deadline = time.monotonic() + timeout
     while True:
         left = [pid for pid in pids if pid_alive(pid)]
@@ -279,9 +281,9 @@ def stop(stack: StackDir, timeout: float = 15.0) -> list[int]:
         for names in _priority_groups(stack):
             _stop_group(stack, names, _STOPWAIT_S + 1)
         stack.rpc().shutdown()
-    left = _wait_gone([daemon, *children], timeout)
+    left = wait_gone([daemon, *children], timeout)
     for pid in left:
         with contextlib.suppress(ProcessLookupError):
             os.kill(pid, signal.SIGKILL)
-    _wait_gone(left, 2.0)
+    wait_gone(left, 2.0)
     return left

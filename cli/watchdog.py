@@ -24,11 +24,12 @@ import subprocess
 import sys
 import time
 import traceback
+from collections.abc import Callable, Iterator
 from pathlib import Path
 
-from cli.supervise import StackDir, StackDown, daemon_pid, pid_alive, stop
+from cli.supervise import StackDir, StackDown, daemon_pid, pid_alive, stop, wait_gone
 
-__all__ = ["LOG_NAME", "POLL_S", "log_path", "reap", "spawn", "watch"]
+__all__ = ["LOG_NAME", "POLL_S", "log_path", "reap", "spawn", "watch", "watched"]
 
 POLL_S = 0.5
 """Seconds between two looks: a killed owner's stack starts going down within this."""
@@ -47,7 +48,7 @@ def spawn(run_dir: str | Path, *, owner: int) -> subprocess.Popen[bytes]:
     to :func:`log_path` (so an import error is in the log too, and no pipe of the owner's is held)."""
     log = log_path(run_dir)
     log.parent.mkdir(parents=True, exist_ok=True)
-    argv = [sys.executable, "-m", "cli.watchdog", "--owner", str(owner), "--run-dir", str(log.parent.parent)]
+    argv = [sys.executable, "-m", "cli.watchdog", "--owner", str(owner), "--run-dir", str(run_dir)]
     with log.open("ab") as out:
         return subprocess.Popen(
             argv, stdin=subprocess.DEVNULL, stdout=out, stderr=subprocess.STDOUT, start_new_session=True
@@ -64,25 +65,30 @@ def reap(watchdog: subprocess.Popen[bytes], timeout: float = 6 * POLL_S) -> None
         watchdog.wait()
 
 
+@contextlib.contextmanager
+def watched(run_dir: str | Path, down: Callable[[], None]) -> Iterator[None]:
+    """Run the block with the stack up in ``run_dir`` watched for this process; after it, ``down``
+    takes the stack down (even if the watchdog did not start) and the watchdog is reaped."""
+    guard: subprocess.Popen[bytes] | None = None
+    try:
+        guard = spawn(run_dir, owner=os.getpid())
+        yield
+    finally:
+        down()
+        if guard is not None:
+            reap(guard)
+
+
 def _say(message: str) -> None:
     stamp = time.strftime("%Y-%m-%d %H:%M:%S", time.gmtime())
     print(f"{stamp} watchdog[{os.getpid()}] {message}", flush=True)
-
-
-def _wait_gone(pid: int, timeout: float) -> bool:
-    deadline = time.monotonic() + timeout
-    while pid_alive(pid):
-        if time.monotonic() > deadline:
-            return False
-        time.sleep(0.1)
-    return True
 
 
 def _terminate(daemon: int) -> None:
     """Stop a supervisord that does not answer its socket: on SIGTERM it stops its programs and exits."""
     with contextlib.suppress(ProcessLookupError):
         os.kill(daemon, signal.SIGTERM)
-    if _wait_gone(daemon, _TERM_WAIT_S):
+    if not wait_gone([daemon], _TERM_WAIT_S):
         _say(f"supervisord {daemon} exited on SIGTERM")
         return
     with contextlib.suppress(ProcessLookupError):

@@ -20,9 +20,8 @@ from cli.console import progress, refuse
 from cli.detector.collect import DEFAULT_DATA, DEFAULT_DEMOS
 from services.detector.paths import MODEL_DIR
 
-__all__ = ["DEFAULT_MODEL", "QUICK_DEMOS", "QUICK_EPISODES", "train"]
+__all__ = ["QUICK_DEMOS", "QUICK_EPISODES", "train"]
 
-DEFAULT_MODEL = MODEL_DIR
 QUICK_EPISODES, QUICK_DEMOS = 30, 5
 """What ``--quick`` collects where there is no data: random executions and demonstrations."""
 STAGE_TITLES = {
@@ -87,7 +86,7 @@ def _with_bars(run: Callable[[Callable[[Any], None]], dict[str, Any]]) -> dict[s
 def train(
     data: Annotated[Path, typer.Option(help="the random executions (rtamp detector collect)")] = DEFAULT_DATA,
     demos: Annotated[Path, typer.Option(help="the demonstrations (rtamp detector demos)")] = DEFAULT_DEMOS,
-    out_dir: Annotated[Path, typer.Option("--out", help="model directory to write")] = DEFAULT_MODEL,
+    out_dir: Annotated[Path, typer.Option("--out", help="model directory to write")] = MODEL_DIR,
     seed: Annotated[int, typer.Option(min=0, help="seeds every loop (and what --quick collects)")] = 0,
     paper: Annotated[bool, typer.Option(help="the paper's counts (preset paper: hours on a CPU)")] = False,
     quick: Annotated[

@@ -24,6 +24,7 @@ import msgspec
 from cli.detector.collect.tasks import SETTLE_S, Task
 from cli.lfd.scene import scene_check
 from common.messages import (
+    PLAN_ENDS,
     CommandResult,
     DetectorVerdict,
     EpisodeRequest,
@@ -38,9 +39,7 @@ from common.messages import (
 from common.robot import Kinematics
 from services.detector.lfd import LearnedTask, LfdError, plan_for
 
-__all__ = ["ENDS", "LfdEpisode"]
-
-ENDS = ("finished", "aborted", "failed", "preempted")
+__all__ = ["LfdEpisode"]
 
 
 class LfdEpisode:
@@ -159,7 +158,7 @@ class LfdEpisode:
         return []
 
     def _running(self, msg: msgspec.Struct) -> list[msgspec.Struct]:
-        if isinstance(msg, PlanEvent) and msg.plan_id == self.plan_id and msg.event in ENDS:
+        if isinstance(msg, PlanEvent) and msg.plan_id == self.plan_id and msg.event in PLAN_ENDS:
             self.plan_end, self.reason = msg.event, msg.reason
             self.ended_ns, self.phase = max(self.now_ns, msg.header.stamp_ns), "settling"
         elif isinstance(msg, ObservedState) and self.now_ns - self.started_ns > self.timeout_ns:

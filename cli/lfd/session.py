@@ -7,13 +7,12 @@ planner.
 
 from __future__ import annotations
 
-import json
+import functools
 import queue
 import time
 from pathlib import Path
 from typing import Any
 
-import msgspec
 from rich.console import Console
 from rich.table import Table
 
@@ -22,6 +21,7 @@ from cli.detector.collect.store import load_demos
 from cli.lfd.episode import LfdEpisode
 from cli.lfd.trials import new_task
 from cli.options import bus_config
+from cli.run import lockstep_settings, own_stack, publish_all, recording
 from common.bus import Bus
 from common.errors import RtampError
 from common.robot import Kinematics, load_robot
@@ -70,12 +70,7 @@ def _drive(bus: Bus, episode: LfdEpisode, timeout_s: float) -> None:
     inbox: queue.SimpleQueue = queue.SimpleQueue()
     subs = [bus.subscribe(t, inbox.put) for t in INPUTS]
     pubs = {t.type: bus.publisher(t) for t in OUTPUTS}
-
-    def publish(messages: list[msgspec.Struct]) -> None:
-        for msg in messages:
-            pub = pubs[type(msg)]
-            pub.publish(msgspec.structs.replace(msg, header=pub.header(msg.header.stamp_ns)))
-
+    publish = functools.partial(publish_all, pubs)
     began = last = time.monotonic()
     try:
         publish(episode.start())
@@ -109,8 +104,6 @@ def run_lfd(
 ) -> dict[str, Any]:
     """Run ``learned`` for placement ``seed`` on the stack at ``router``, or on one of its own whose
     detector judges with the models in ``model``; the episode's result."""
-    from cli.run import CLOCKED, own_stack, recording
-
     task = new_task(seed, 0)
     episode = LfdEpisode(learned, task, Kinematics(load_robot(learned.robot)), robot=robot)
     if router:
@@ -119,15 +112,8 @@ def run_lfd(
             _drive(bus, episode, 600.0)
         return episode.result()
     settings = {
-        "twin": [
-            "clock=lockstep",
-            f"clocked={json.dumps(list(CLOCKED))}",
-            f"scene={task.scene}",
-            f"seed={task.seed}",
-        ],
+        **lockstep_settings(task.scene, task.seed, log.name),
         "executor": ["mode=open_loop", *VERDICT_SETTINGS[verdicts]],
-        "planner": ["clocked=true"],
-        "recorder": [f"file={log.name}"],
         "detector": [f"model_dir={model.resolve()}"],
     }
     with own_stack(run_dir, robot, settings, quiet=True) as own, Bus(bus_config(own), robot, "lfd") as bus:

@@ -29,20 +29,14 @@ from common.messages import (
     ReactionRequest,
     StepEvent,
 )
-from common.messages.reactivity import ReactionEvent
+from common.messages.reactivity import TRIGGER_EVENTS, ReactionEvent
+from services.reactivity.instances import rt_of
 
-__all__ = ["ReactionTracker", "rt_of"]
+__all__ = ["ReactionTracker"]
 
 _UPDATING = {"geom.adapt", "geom.replan", "symb.replan"}
 _HOLDING = {"exec.halt", "teleop.error"}
 _ESCALATIONS = {"escalated", "exhausted", "timed_out"}
-_TRIGGERS = {"triggered", "timed_out"}
-"""What counts as an RT triggering: its monitor saw the violation, or (explicit RTs) its timeout ran out."""
-
-
-def rt_of(monitor_id: str) -> str:
-    """``in_hand(hand=right, object=bottle)`` -> ``in_hand`` (monitor ids start with their RT)."""
-    return monitor_id.partition("(")[0]
 
 
 class _Seen(NamedTuple):
@@ -97,7 +91,7 @@ class ReactionTracker:
     def summary(self, origin_ns: int) -> Reactions:
         """Triggers, policies, escalations and every request (``sim_s`` from ``origin_ns``)."""
         events = [s.msg for s in self._of(ReactionEvent)]
-        triggered = Counter(rt_of(m) for e in events if e.kind in _TRIGGERS for m in e.monitors)
+        triggered = Counter(rt_of(m) for e in events if e.kind in TRIGGER_EVENTS for m in e.monitors)
         requests = [s for s in self._of(ReactionRequest)]
         return Reactions(
             triggered=dict(triggered),

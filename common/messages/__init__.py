@@ -13,6 +13,7 @@ from common.messages import base, detection, execution, plan, reactivity, servic
 from common.messages.base import Fact, Finite, Header, Pose, Quat, Vec3
 from common.messages.detection import DetectorVerdict
 from common.messages.execution import (
+    PLAN_ENDS,
     ExpectedState,
     GripperCommand,
     InHand,
@@ -73,6 +74,7 @@ from common.messages.world import (
 
 __all__ = [
     "MESSAGE_TYPES",
+    "PLAN_ENDS",
     "POLICIES",
     "SEVERITY",
     "Action",

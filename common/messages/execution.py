@@ -10,6 +10,7 @@ from common.messages.base import Fact, Header, NonNegInt, Pose
 from common.messages.plan import GripperTarget, JointTrajectory
 
 __all__ = [
+    "PLAN_ENDS",
     "ExpectedState",
     "GripperCommand",
     "InHand",
@@ -59,6 +60,10 @@ class PlanEvent(msgspec.Struct, frozen=True):
     event: Literal["accepted", "refused", "finished", "aborted", "failed", "preempted"]
     reason: str = ""
     request_id: str = ""
+
+
+PLAN_ENDS = frozenset({"finished", "aborted", "failed", "preempted"})
+"""The :class:`PlanEvent` events after which the plan runs no more."""
 
 
 class StepEvent(msgspec.Struct, frozen=True):

@@ -15,6 +15,7 @@ from common.messages.base import Finite, Header, NonNegInt, Pose
 __all__ = [
     "POLICIES",
     "SEVERITY",
+    "TRIGGER_EVENTS",
     "EventKind",
     "MonitorCommand",
     "MonitorInfo",
@@ -157,6 +158,8 @@ class MonitorStatus(msgspec.Struct, frozen=True):
 EventKind = Literal[
     "triggered", "requested", "merged", "superseded", "escalated", "exhausted", "resolved", "timed_out"
 ]
+TRIGGER_EVENTS = frozenset({"triggered", "timed_out"})
+"""What counts as an RT triggering: its monitor saw the violation, or (explicit RTs) its timeout ran out."""
 
 
 class ReactionEvent(msgspec.Struct, frozen=True):

@@ -49,20 +49,20 @@ MANIFEST = "model.json"
 FORMAT = "rtamp-detector-model"
 
 Source = Literal["demos", "executions", "scratch"]
+_NAMES: dict[Source, str] = {
+    "demos": "detect-{label}.pt",
+    "executions": "detect-{label}-executions.pt",
+    "scratch": "scratch-{label}.pt",
+}
 _PATTERNS: dict[Source, re.Pattern[str]] = {
-    "demos": re.compile(r"detect-(?P<label>[a-z_]+)\.pt"),
-    "executions": re.compile(r"detect-(?P<label>[a-z_]+)-executions\.pt"),
-    "scratch": re.compile(r"scratch-(?P<label>[a-z_]+)\.pt"),
+    source: re.compile(re.escape(name).replace(re.escape("{label}"), r"(?P<label>[a-z_]+)"))
+    for source, name in _NAMES.items()
 }
 
 
 def model_file(label: str, source: Source = "demos") -> str:
     """The file name of the model judging ``label`` trained from ``source``."""
-    return {
-        "demos": f"detect-{label}.pt",
-        "executions": f"detect-{label}-executions.pt",
-        "scratch": f"scratch-{label}.pt",
-    }[source]
+    return _NAMES[source].format(label=label)
 
 
 @dataclasses.dataclass(frozen=True)

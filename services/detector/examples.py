@@ -40,7 +40,7 @@ from services.detector.labels import IDLE
 from services.detector.models import ActionModel
 from services.detector.reptile import fine_tune_labels
 from services.detector.segmentation import Segmentation, segment
-from services.detector.windows import phase_windows, sliding_windows
+from services.detector.windows import last_window, phase_windows, sliding_windows
 
 __all__ = [
     "ActionWindows",
@@ -225,7 +225,7 @@ def execution_end_windows(
     cuts = [(k, stop) for k, t in enumerate(trajectories) for stop in range(len(t), 0, -spacing)[:count]]
     x = np.empty((len(cuts), window, data.features.shape[1]), dtype=np.float32)
     for row, (k, stop) in enumerate(cuts):
-        x[row] = sliding_windows(trajectories[k][:stop], window, stop)[0][-1]
+        x[row] = last_window(trajectories[k][max(0, stop - window) : stop], window)[0]
     owner = index[np.array([k for k, _ in cuts])]
     ex = data.executions
     return EndWindows(x, ex.label[owner].astype(np.int64), ex.success[owner].astype(bool), owner)

@@ -17,9 +17,10 @@ step event gives the same samples as ending on the next sample, and does not wai
 that holds the finished action until its verdict comes gets it.
 
 At its end an execution is judged once (``final``) on its own last ``window`` samples, padded at the
-front with its first (:func:`last_window`, the last window :func:`~.windows.sliding_windows` cuts, what
-training and evaluation judge: :func:`~.examples.execution_end_windows`); while it runs, every
-``live_period_s`` of sim time, on the window so far (``final=False``).
+front with its first (:func:`~.windows.last_window`, the last window
+:func:`~.windows.sliding_windows` cuts, what training and evaluation judge:
+:func:`~.examples.execution_end_windows`); while it runs, every ``live_period_s`` of sim time, on the
+window so far (``final=False``).
 
 Without a model (``bundle`` None), or for a plan it never saw (no feature context), an execution's end
 still gives a verdict, ``available=False`` with both probabilities 0, so a waiting executor and the RTs
@@ -32,13 +33,14 @@ from __future__ import annotations
 
 import dataclasses
 from collections import OrderedDict, deque
-from collections.abc import Callable, Iterable
+from collections.abc import Callable
 from typing import NamedTuple
 
 import msgspec
 import numpy as np
 
 from common.messages import (
+    PLAN_ENDS,
     Action,
     DetectorVerdict,
     ExpectedState,
@@ -55,13 +57,12 @@ from services.detector.errors import CheckpointError
 from services.detector.features import FeatureContext, Features, context_of, features_for
 from services.detector.labels import IDLE, LabelError, label_map, step_name
 from services.detector.models import DetectModel, probabilities
-from services.detector.windows import sliding_windows
+from services.detector.windows import last_window
 
-__all__ = ["ENDING_PLAN_EVENTS", "ENDING_STEP_EVENTS", "Judge", "JudgeConfig", "last_window"]
+__all__ = ["ENDING_STEP_EVENTS", "Judge", "JudgeConfig"]
 
 ENDING_STEP_EVENTS = frozenset({"failed", "preempted"})
 """Step events that end the running execution (a finished step ends it only if the label changes)."""
-ENDING_PLAN_EVENTS = frozenset({"finished", "aborted", "failed", "preempted"})
 _FAILURE, _SUCCESS = DETECT_LABELS.index("failure"), DETECT_LABELS.index("success")
 _KEEP = 16
 """Unpaired observed / expected states kept (by stamp) while the other half is on its way."""
@@ -104,14 +105,6 @@ class _Execution:
     @property
     def judged(self) -> bool:
         return self.model is not None and self.context is not None
-
-
-def last_window(samples: Iterable[np.ndarray], window: int) -> np.ndarray:
-    """(1, window, F): the last window of the trajectory ``samples`` (each (F,)) as
-    :func:`~.windows.sliding_windows` cuts it, from its last ``window`` samples only (the same window:
-    padding reaches back to the first sample only when there are fewer)."""
-    tail = np.stack(list(samples)[-window:])
-    return sliding_windows(tail, window, window)[0]
 
 
 class Judge:
@@ -162,7 +155,7 @@ class Judge:
             return self._end_if(lambda key: key[:2] == (msg.plan_id, msg.action_id) and self._last(key, msg))
         elif isinstance(msg, StepEvent) and msg.event in ENDING_STEP_EVENTS:
             return self._end_if(lambda key: key[:2] == (msg.plan_id, msg.action_id))
-        elif isinstance(msg, PlanEvent) and msg.event in ENDING_PLAN_EVENTS:
+        elif isinstance(msg, PlanEvent) and msg.event in PLAN_ENDS:
             self._problems.pop(msg.plan_id, None)
             return self._end_if(lambda key: key[0] == msg.plan_id)
         return []

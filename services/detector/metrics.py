@@ -45,13 +45,8 @@ def auroc(failed: np.ndarray, p_failure: np.ndarray) -> float | None:
     positives, negatives = int(failed.sum()), int((~failed).sum())
     if not positives or not negatives:
         return None
-    score = score.astype(float)
-    order = np.argsort(score, kind="mergesort")
-    ranks = np.empty(len(score))
-    ranks[order] = np.arange(1, len(score) + 1)
-    for value in np.unique(score):
-        tied = score == value
-        ranks[tied] = ranks[tied].mean()
+    _, inverse, counts = np.unique(score.astype(float), return_inverse=True, return_counts=True)
+    ranks = (np.cumsum(counts) - (counts - 1) / 2)[inverse]  # 1-based, a tie's ranks averaged
     u = ranks[failed].sum() - positives * (positives + 1) / 2
     return float(u / (positives * negatives))
 

@@ -45,7 +45,6 @@ from services.detector.bundle import (
     read_bundle_manifest,
     write_bundle_manifest,
 )
-from services.detector.checkpoint import save_checkpoint
 from services.detector.config import (
     DETECT_LABELS,
     ActionModelConfig,
@@ -232,9 +231,9 @@ def _scratch(run: _Run, config: DetectModelConfig, examples: Examples) -> None:
             save_to=run.out / file,
             resume=run.continues(file),
             progress=run.clock.reporter("scratch", k * steps, len(examples) * steps),
+            action=label,
         )
-        named = save_checkpoint(run.out / file, dataclasses.replace(result.checkpoint, action=label))
-        run.files[file] = _file_entry(result._replace(checkpoint=named), x, y)
+        run.files[file] = _file_entry(result, x, y)
 
 
 def _by_label(run: _Run, ends: EndWindows) -> Examples:

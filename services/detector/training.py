@@ -224,11 +224,13 @@ def train_supervised(
     save_to: str | Path | None = None,
     resume: bool = False,
     progress: ProgressFn | None = None,
+    action: str = "",
 ) -> TrainResult:
     """Train a model (the Action Model, or a Detect Model from scratch) on windows ``x`` with labels ``y``.
 
     ``x`` (N, window, F) float32, ``y`` (N,) int in [0, n_labels); ``features``
-    and ``labels`` name the F inputs and the outputs and go into the checkpoint.
+    and ``labels`` name the F inputs and the outputs and go into the checkpoint, and ``action`` the
+    label a Detect Model judges.
     Each step draws a batch (:func:`~.windows.batch_index`: ``batch_size`` windows, or
     ``config.balanced`` as many of each class) and takes one Adam step of cross-entropy on the logits.
     """
@@ -254,7 +256,8 @@ def train_supervised(
 
         checkpoint, losses = run.loop(config.steps, one_step, save_to, progress)
     run.metrics["train_accuracy"] = accuracy(run.model, x, y)
-    return _finish(run, dataclasses.replace(checkpoint, metrics=dict(run.metrics)), save_to, losses)
+    final = dataclasses.replace(checkpoint, metrics=dict(run.metrics), action=action)
+    return _finish(run, final, save_to, losses)
 
 
 def _check_groups(action: np.ndarray, phase: np.ndarray, n: int) -> tuple[np.ndarray, np.ndarray]:

@@ -17,6 +17,8 @@ padded at the front with its first sample.
 
 from __future__ import annotations
 
+from collections.abc import Iterable
+
 import numpy as np
 
 from services.detector.errors import DatasetError
@@ -27,6 +29,7 @@ __all__ = [
     "batch_index",
     "check_labels",
     "check_windows",
+    "last_window",
     "phase_of",
     "phase_windows",
     "sliding_windows",
@@ -120,3 +123,11 @@ def phase_windows(trajectory: np.ndarray, window: int, stride: int) -> tuple[np.
     """
     x, ends = sliding_windows(trajectory, window, stride)
     return x, phase_of(ends, len(trajectory))
+
+
+def last_window(samples: Iterable[np.ndarray], window: int) -> np.ndarray:
+    """(1, window, F): the last window of the trajectory ``samples`` (each (F,)) as
+    :func:`sliding_windows` cuts it, from its last ``window`` samples only (the same window:
+    padding reaches back to the first sample only when there are fewer)."""
+    tail = np.stack(list(samples)[-window:])
+    return sliding_windows(tail, window, window)[0]

@@ -9,7 +9,7 @@ from services.reactivity.conditions import Atom, Literal, Var
 from services.reactivity.library import Rt
 from services.reactivity.parameters import Resolved, resolve
 
-__all__ = ["ExplicitKey", "Instance", "ground", "monitor_id"]
+__all__ = ["ExplicitKey", "Instance", "ground", "monitor_id", "rt_of"]
 
 
 @dataclass(frozen=True)
@@ -25,6 +25,11 @@ def monitor_id(rt: str, binding: Mapping[str, str], step: ExplicitKey | None = N
     """``in_hand(hand=right, object=container)``; explicit ones add ``@<step id>``."""
     inner = ", ".join(f"{k}={v}" for k, v in sorted(binding.items()))
     return f"{rt}({inner})" + (f"@{step.step_id}" if step else "")
+
+
+def rt_of(monitor: str) -> str:
+    """``in_hand(hand=right, object=bottle)`` -> ``in_hand``: the RT a :func:`monitor_id` is of."""
+    return monitor.partition("(")[0]
 
 
 def ground(literals: tuple[Literal, ...], binding: Mapping[str, str]) -> tuple[Literal, ...]:

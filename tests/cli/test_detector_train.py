@@ -7,9 +7,8 @@ import pytest
 import torch
 from typer.testing import CliRunner
 
-from cli.detector.train import DEFAULT_MODEL
 from cli.main import app
-from services.detector.bundle import ACTION_FILE, MODEL_DIR
+from services.detector.bundle import ACTION_FILE
 from services.detector.checkpoint import Checkpoint, save_checkpoint
 from services.detector.config import ActionModelConfig
 from services.detector.labels import label_map
@@ -27,10 +26,6 @@ def inputs(tmp_path_factory):
 
 def _train(*args: str):
     return runner.invoke(app, ["detector", "train", *args])
-
-
-def test_the_default_model_directory_is_the_bundles():
-    assert DEFAULT_MODEL == MODEL_DIR
 
 
 @pytest.mark.parametrize(("missing", "command"), [("data", "collect"), ("demos", "demos")])

@@ -24,7 +24,7 @@ from cli.detector.collect.tasks import Task, staged
 from cli.loop import PERIOD_NS, ROBOT, Loop
 from common.errors import RtampError
 from common.messages import Action, ExpectedState, Header, Plan, ReactionRequest, Step
-from common.messages.reactivity import ReactionEvent
+from common.messages.reactivity import TRIGGER_EVENTS, ReactionEvent
 from common.robot.transforms import pose_to_arrays
 from services.detector.errors import DatasetError
 from services.detector.features import Features, context_of, features_for
@@ -32,6 +32,7 @@ from services.detector.labels import IDLE, label_map, step_name
 from services.executor.runner import Runner, RunnerConfig
 from services.planner.hybrid import HybridPlanner
 from services.reactivity.engine import Engine, EngineConfig
+from services.reactivity.instances import rt_of
 from services.reactivity.library import Library
 from services.twin.sim import Sim
 from services.twin.truth import Judged, Snapshot, Truth
@@ -237,8 +238,8 @@ class _Run:
 
 def _triggered(msg: object) -> list[str]:
     """The RTs ``msg`` says triggered: a monitor's trigger or timeout event, a reaction request's triggers."""
-    if isinstance(msg, ReactionEvent) and msg.kind in ("triggered", "timed_out"):
-        return [monitor.split("(")[0] for monitor in msg.monitors]
+    if isinstance(msg, ReactionEvent) and msg.kind in TRIGGER_EVENTS:
+        return [rt_of(monitor) for monitor in msg.monitors]
     if isinstance(msg, ReactionRequest):
         return [trigger.rt for trigger in msg.triggers]
     return []

@@ -32,7 +32,7 @@ from cli.detector.collect.store import Dataset, load_dataset, load_demos
 from services.detector.baseline import CHECKS, Baseline
 from services.detector.bundle import PRETRAINED_FILE, Bundle, model_file, read_bundle_manifest
 from services.detector.config import DETECT_LABELS
-from services.detector.errors import DatasetError, DetectorError
+from services.detector.errors import CheckpointError, DatasetError, DetectorError
 from services.detector.examples import EndWindows, execution_end_windows
 from services.detector.labels import IDLE
 from services.detector.metrics import binary_metrics
@@ -42,6 +42,7 @@ __all__ = [
     "F1_TARGET",
     "INFERENCE_TARGET_MS",
     "METHODS",
+    "STAGES",
     "Judged",
     "baseline_verdicts",
     "check_held_out",
@@ -53,7 +54,11 @@ __all__ = [
     "training_seed",
 ]
 
-METHODS = ("pretrained", "finetuned", "finetuned_executions", "scratch", "baseline", "rt_monitors")
+MODELS = ("pretrained", "finetuned", "finetuned_executions", "scratch")
+"""The methods that are model files of the bundle."""
+METHODS = (*MODELS, "baseline", "rt_monitors")
+STAGES = (*METHODS, "segmentation", "lfd", "inference")
+"""What :func:`evaluate` reports to ``on_stage``, in order."""
 SOURCES = {"finetuned": "demos", "finetuned_executions": "executions", "scratch": "scratch"}
 F1_TARGET = 0.9
 INFERENCE_TARGET_MS = 2.0
@@ -187,13 +192,14 @@ def segmentation(bundle: Bundle, demos_dir: Path, stride: int) -> dict[str, Any]
     accuracy, whether each sequence matches), or why it was not measured."""
     from services.detector.examples import demo_examples
 
-    if bundle.action is None:
-        return {"not_measured": f"no action.pt in {bundle.path}"}
+    try:
+        action, labels = bundle.segmenter()
+    except CheckpointError as error:
+        return {"not_measured": str(error)}
     if not (Path(demos_dir) / "manifest.json").is_file():
         return {"not_measured": f"{demos_dir}: no demonstrations (rtamp detector demos --out {demos_dir})"}
     demos = load_demos(demos_dir)
-    labels = tuple(demos.manifest["labels"])
-    found = demo_examples(bundle.action, demos, labels, bundle.action.config.window, stride)
+    found = demo_examples(action, demos, labels, action.config.window, stride)
     return {**found.segmentation, "demos": len(demos.trajectories), "path": str(demos_dir)}
 
 
@@ -206,11 +212,8 @@ def lfd(bundle: Bundle, demos_dir: Path, trials: int, seed: int) -> dict[str, An
         return {"not_measured": "--lfd-trials 0"}
     if bundle.action is None or not (Path(demos_dir) / "manifest.json").is_file():
         return {"not_measured": f"needs action.pt in {bundle.path} and demonstrations in {demos_dir}"}
-    try:
-        from cli.lfd.trials import lfd_success_rate
-        from services.detector.lfd import learn_demos
-    except ImportError as error:
-        return {"not_measured": f"the LfD code is not there ({error})"}
+    from cli.lfd.trials import lfd_success_rate
+    from services.detector.lfd import learn_demos
 
     demos = load_demos(demos_dir)
     out: dict[str, Any] = {}
@@ -293,8 +296,7 @@ def load_training(info: dict[str, Any]) -> Dataset | str:
         return f"the training data cannot be read: {error}"
 
 
-def model_info(bundle: Bundle) -> dict[str, Any]:
-    info = read_bundle_manifest(bundle.path)
+def model_info(bundle: Bundle, info: dict[str, Any]) -> dict[str, Any]:
     return {"path": str(bundle.path), "versions": info.get("versions", {}), "preset": info.get("preset", {})}
 
 
@@ -355,7 +357,7 @@ def evaluate(
         )
     ends = execution_end_windows(data, bundle.pretrained.config.window)
     judged: dict[str, Judged] = {}
-    for method in ("pretrained", "finetuned", "finetuned_executions", "scratch"):
+    for method in MODELS:
         stage(method)
         judged[method] = model_verdicts(bundle, method, ends, data.label_names)
     stage("baseline")
@@ -391,6 +393,6 @@ def evaluate(
         "inference": {k: round(v, 4) if isinstance(v, float) else v for k, v in timing._asdict().items()},
         "targets": targets(metrics, labels, timing.model_ms),
         "data": _data_summary(data, info),
-        "model": model_info(bundle),
+        "model": model_info(bundle, info),
         "baseline": {"thresholds": thresholds, **notes},
     }

@@ -21,7 +21,6 @@ from services.detector.paths import MODEL_DIR
 
 __all__ = ["EVAL_FILE", "evaluate"]
 
-DEFAULT_MODEL = MODEL_DIR
 EVAL_FILE = "eval.json"
 """Written into the model directory beside model.json."""
 ROWS = {
@@ -89,7 +88,7 @@ def _summary(result: dict[str, Any]) -> None:
 
 
 def evaluate(
-    model: Annotated[Path, typer.Option(help="model directory (rtamp detector train)")] = DEFAULT_MODEL,
+    model: Annotated[Path, typer.Option(help="model directory (rtamp detector train)")] = MODEL_DIR,
     test_data: Annotated[
         Path, typer.Option(help="held-out executions; collected here first when it holds none")
     ] = DEFAULT_TEST,
@@ -105,8 +104,8 @@ def evaluate(
     (failure positive) and AUROC of the pre-trained, fine-tuned and from-scratch models, the rule-based
     baseline and the RT monitors alone; segmentation accuracy, DMP plan success, inference time.
     Writes the result to <model>/eval.json too."""
+    from cli.detector.evaluate.benchmark import STAGES, held_out
     from cli.detector.evaluate.benchmark import evaluate as run_benchmark
-    from cli.detector.evaluate.benchmark import held_out
     from common.errors import RtampError
     from services.detector.bundle import load_bundle, read_bundle_manifest
 
@@ -122,7 +121,7 @@ def evaluate(
                 info, test_data, episodes, seed, lambda s: bar.update(task, advance=1, note=s.scene)
             )
             bar.update(task, completed=episodes)
-            steps = bar.add_task("evaluating", total=9, note="")
+            steps = bar.add_task("evaluating", total=len(STAGES), note="")
             result = run_benchmark(
                 bundle,
                 data,

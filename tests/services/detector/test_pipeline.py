@@ -134,7 +134,7 @@ def test_a_resumed_run_ends_with_the_weights_of_an_uninterrupted_one(trained, in
     assert resumed["versions"] == info["versions"]
 
 
-def test_a_resume_on_other_data_is_refused_naming_what_differs(inputs, tmp_path):
+def test_a_resume_on_other_data_is_refused_naming_what_differs(trained, inputs, tmp_path):
     data, demos = inputs
 
     def kill_in_action(p):
@@ -149,7 +149,8 @@ def test_a_resume_on_other_data_is_refused_naming_what_differs(inputs, tmp_path)
         train_bundle(other, demos, tmp_path, TINY, seed=1, resume=True, **CONFIGS)
     assert load_checkpoint(tmp_path / "action.pt").step == 20
     moved = dataclasses.replace(data, path=tmp_path / "elsewhere")  # the same data, found elsewhere
-    train_bundle(moved, demos, tmp_path, TINY, seed=1, resume=True, **CONFIGS)
+    resumed = train_bundle(moved, demos, tmp_path, TINY, seed=1, resume=True, **CONFIGS)
+    assert resumed["versions"] == trained[1]["versions"]
 
 
 def test_a_run_that_left_only_its_run_file_is_refused_on_resume_if_unreadable_and_forced_away(
