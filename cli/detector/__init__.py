@@ -39,6 +39,10 @@ def collect(
     failure_rate: Annotated[
         float, typer.Option(min=0.0, max=1.0, help="chance that an episode gets an injected fault")
     ] = 0.5,
+    fault: Annotated[
+        list[str] | None,
+        typer.Option(help="a kind of fault to inject (repeat for several; default: every kind)"),
+    ] = None,
     workers: Annotated[int, typer.Option(min=1, help="processes running episodes side by side")] = 1,
     force: Annotated[bool, typer.Option(help="replace a dataset already in --out")] = False,
 ) -> None:
@@ -53,7 +57,8 @@ def collect(
     from common.errors import RtampError
 
     try:
-        config = CollectConfig(episodes=episodes, seed=seed, failure_rate=failure_rate)
+        kinds = {"faults": tuple(fault)} if fault else {}
+        config = CollectConfig(episodes=episodes, seed=seed, failure_rate=failure_rate, **kinds)
         directory = prepare_out(out_dir, force=force)
     except RtampError as error:
         raise refuse(str(error)) from None

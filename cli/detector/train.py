@@ -49,8 +49,8 @@ def _collect_missing(data: Path, demos: Path, seed: int) -> None:
         record(n=QUICK_DEMOS, seed=seed, out_dir=demos, force=False)
 
 
-def _refuse_missing(data: Path, demos: Path) -> None:
-    for directory, command in ((data, "collect"), (demos, "demos")):
+def _refuse_missing(data: list[Path], demos: Path) -> None:
+    for directory, command in (*((d, "collect") for d in data), (demos, "demos")):
         if not _has_data(directory):
             raise refuse(
                 f"{directory}: no dataset there; make one with `rtamp detector {command} --out {directory}` "
@@ -84,7 +84,10 @@ def _with_bars(run: Callable[[Callable[[Any], None]], dict[str, Any]]) -> dict[s
 
 
 def train(
-    data: Annotated[Path, typer.Option(help="the random executions (rtamp detector collect)")] = DEFAULT_DATA,
+    data: Annotated[
+        list[Path] | None,
+        typer.Option(help="the random executions (rtamp detector collect); repeat to train on several"),
+    ] = None,
     demos: Annotated[Path, typer.Option(help="the demonstrations (rtamp detector demos)")] = DEFAULT_DEMOS,
     out_dir: Annotated[Path, typer.Option("--out", help="model directory to write")] = MODEL_DIR,
     seed: Annotated[int, typer.Option(min=0, help="seeds every loop (and what --quick collects)")] = 0,
@@ -101,19 +104,22 @@ def train(
     The default preset is quick; --paper restores the seed's counts. model.json, written last, says what
     made the models: preset, seed, data, per-file metrics, segmentation accuracy, time per stage.
     """
-    from cli.detector.collect.store import load_dataset, load_demos
+    from cli.detector.collect.store import load_datasets, load_demos
     from common.errors import RtampError
     from services.detector.pipeline import prepare_model_dir, train_bundle
 
+    data = data or [DEFAULT_DATA]
     if paper and quick:
         raise refuse("--paper and --quick pick different presets: choose one")
+    if quick and len(data) > 1:
+        raise refuse("--quick collects one small dataset: give one --data")
     if not quick:
         _refuse_missing(data, demos)
     try:
         directory = prepare_model_dir(out_dir, resume=resume, force=force)
         if quick:
-            _collect_missing(data, demos, seed)
-        dataset, demonstrations = load_dataset(data), load_demos(demos)
+            _collect_missing(data[0], demos, seed)
+        dataset, demonstrations = load_datasets(data), load_demos(demos)
     except RtampError as error:
         raise refuse(str(error)) from None
     name = "paper" if paper else "smoke" if quick else "quick"

@@ -322,7 +322,7 @@ def train_bundle(
     return read_bundle_manifest(out)
 
 
-_IDENTITY = {"random": ("seed", "episodes", "samples", "executions"), "demos": ("seed", "demos", "samples")}
+_IDENTITY = {"random": ("seeds", "episodes", "samples", "executions"), "demos": ("seed", "demos", "samples")}
 """What identifies a run's data in ``run.json``: counts and seeds, not paths (one dataset has many)."""
 
 
@@ -359,16 +359,15 @@ def _read_claim(path: Path) -> dict[str, Any]:
 
 
 def _data_info(data: RandomData, demos: DemoData, demos_path: str | Path | None) -> dict[str, Any]:
-    """Where the data came from and what it was: paths, their manifests' seeds and counts."""
-    counts = data.manifest.get("counts", {})
+    """Where the data came from and what it was: the dataset directories, their seeds, counts."""
     return {
         "random": {
-            "path": str(data.path),
-            "seed": data.manifest.get("config", {}).get("seed"),
+            "paths": [source["path"] for source in data.sources],
+            "seeds": [source["config"].get("seed") for source in data.sources],
             "episodes": len(np.unique(data.episodes)),
             "samples": len(data.features),
             "executions": len(data.executions.label),
-            "by_label": counts.get("by_label", {}),
+            "by_label": _label_counts(data),
         },
         "demos": {
             "path": None if demos_path is None else str(demos_path),
@@ -377,3 +376,14 @@ def _data_info(data: RandomData, demos: DemoData, demos_path: str | Path | None)
             "samples": sum(len(t) for t in demos.trajectories),
         },
     }
+
+
+def _label_counts(data: RandomData) -> dict[str, dict[str, int]]:
+    """Per label with executions: how many, how many succeeded, how many failed."""
+    ex, counts = data.executions, {}
+    for i, name in enumerate(data.label_names):
+        mine = ex.label == i
+        if mine.any():
+            total, success = int(mine.sum()), int((mine & ex.success).sum())
+            counts[name] = {"executions": total, "success": success, "failure": total - success}
+    return counts

@@ -14,7 +14,7 @@ from cli.detector.collect.collector import collect
 from cli.detector.collect.config import CollectConfig, DemoConfig
 from cli.detector.collect.demos import record_demos
 from cli.detector.collect.store import load_dataset, load_demos
-from cli.detector.evaluate.benchmark import METHODS, rt_verdicts, targets
+from cli.detector.evaluate.benchmark import METHODS, check_held_out, rt_verdicts, targets, training_data
 from cli.main import app
 from services.detector.config import (
     ActionModelConfig,
@@ -114,6 +114,16 @@ def test_held_out_data_of_the_training_seed_is_refused(trained, tmp_path):
     assert done.exit_code == 2
     assert f"seed {TRAIN_SEED}" in done.output and "another seed" in done.output
     assert not (tmp_path / "test").exists()
+
+
+def test_a_model_json_naming_one_training_dataset_still_names_its_data_and_seed():
+    """model.json from before training took several --data: ``random.path`` and ``random.seed``."""
+    info = {"data": {"random": {"path": "runs/a", "seed": 3, "episodes": 5}}}
+    assert training_data(info) == {"paths": ["runs/a"], "seeds": [3], "episodes": 5}
+    with pytest.raises(DatasetError, match="has seed 3, a seed of the data the model was trained on"):
+        check_held_out(info, 3, "--seed")
+    check_held_out(info, 4, "--seed")
+    assert info["data"]["random"]["path"] == "runs/a", "model.json's info is read, not changed"
 
 
 def test_data_collected_before_the_rt_monitors_loads_and_rt_monitors_is_refused(trained, tmp_path):

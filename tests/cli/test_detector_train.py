@@ -40,6 +40,16 @@ def test_missing_data_is_refused_naming_the_path_and_the_command_that_makes_it(
     assert not (tmp_path / "m").exists()
 
 
+def test_every_dataset_given_is_checked_and_quick_takes_one(inputs, tmp_path):
+    data, demos = inputs
+    both = ["--data", str(data), "--data", str(tmp_path / "none")]
+    done = _train(*both, "--demos", str(demos), "--out", str(tmp_path / "m"))
+    assert done.exit_code == 2 and f"rtamp detector collect --out {tmp_path / 'none'}" in done.output
+    quick = _train("--quick", *both, "--demos", str(demos), "--out", str(tmp_path / "m"))
+    assert quick.exit_code == 2 and "give one --data" in quick.output
+    assert not (tmp_path / "m").exists()
+
+
 @pytest.mark.parametrize(
     ("flags", "message"),
     [

@@ -90,7 +90,8 @@ def run_episode(recorder: Recorder, config: CollectConfig, index: int) -> Episod
         )
     wants_fault = rng.random() < config.failure_rate
     approach = load_template_params().approach_axis
-    fault = draw_fault(rng, plan.actions, recorder.sim.scene.movable, approach) if wants_fault else None
+    movable = recorder.sim.scene.movable
+    fault = draw_fault(rng, plan.actions, movable, approach, config.faults) if wants_fault else None
     episode = recorder.record(
         plan, fault=fault, timing=Timing(config.lead_s, config.settle_s, config.timeout_s)
     )

@@ -30,6 +30,7 @@ only, no labels; their true boundaries are kept aside in the manifest, for judgi
 from __future__ import annotations
 
 import json
+from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import TYPE_CHECKING, Any, NamedTuple
@@ -54,6 +55,7 @@ __all__ = [
     "Executions",
     "Segment",
     "load_dataset",
+    "load_datasets",
     "load_demos",
     "read_manifest",
     "write_demos",
@@ -67,6 +69,8 @@ MANIFEST = "manifest.json"
 DEMOS_FILE = "demos.npz"
 _SAMPLE_FIELDS = ("features", "label", "episode", "t_ns", "execution")
 _EXEC_FIELDS = ("episode", "label", "action", "start", "stop", "success", "reason", "fault", "after_failure")
+_SAME = ("kind", "robot", "rate_hz", "features", "labels", "failure_kinds")
+"""What datasets trained on together must share (their manifests' keys)."""
 
 
 class Executions(NamedTuple):
@@ -92,7 +96,8 @@ class Executions(NamedTuple):
 
 @dataclass(frozen=True)
 class Dataset:
-    """A loaded dataset: every shard's samples concatenated (in episode order) and its executions."""
+    """A loaded dataset: every shard's samples concatenated (in episode order) and its executions; or
+    several datasets' (:func:`load_datasets`), whose ``path`` is the first's."""
 
     path: Path
     manifest: dict[str, Any]
@@ -111,6 +116,11 @@ class Dataset:
     @property
     def label_names(self) -> tuple[str, ...]:
         return tuple(self.manifest["labels"])
+
+    @property
+    def sources(self) -> list[dict[str, Any]]:
+        """Each dataset directory this holds: its ``path`` and collection ``config``."""
+        return self.manifest.get("sources") or [{"path": str(self.path), "config": self.manifest["config"]}]
 
     def episode(self, index: int) -> tuple[np.ndarray, np.ndarray]:
         """Episode ``index``'s (T, F) samples and (T,) labels, in time order."""
@@ -251,6 +261,61 @@ def load_dataset(path: Path) -> Dataset:
         episodes=cat["episode"].astype(np.int64),
         t_ns=cat["t_ns"],
         executions=executions,
+    )
+
+
+def load_datasets(paths: Sequence[Path]) -> Dataset:
+    """The episodes of one or several dataset directories as one dataset, in the order given: a model
+    can train on a collection and on one collected later (say, of the rarer faults: ``collect --fault``).
+
+    Episodes are numbered on from the previous directory's (in the arrays and the manifest's
+    ``episodes``); the manifest keeps the shared keys and lists the directories under ``sources``.
+    Directories given twice, or whose robot, rate, features, labels or fault kinds differ, are refused.
+    """
+    if not paths:
+        raise DatasetError("no dataset directories given")
+    resolved = [Path(p).resolve() for p in paths]
+    twice = sorted({str(p) for p in resolved if resolved.count(p) > 1})
+    if twice:
+        raise DatasetError(f"dataset {', '.join(twice)} is given more than once")
+    datasets = [load_dataset(Path(p)) for p in paths]
+    return datasets[0] if len(datasets) == 1 else _merge(datasets)
+
+
+def _merge(datasets: list[Dataset]) -> Dataset:
+    first = datasets[0]
+    for other in datasets[1:]:
+        differs = [key for key in _SAME if other.manifest.get(key) != first.manifest.get(key)]
+        if differs:
+            raise DatasetError(
+                f"{other.path} and {first.path} differ in their {', '.join(differs)}: "
+                "collected for another robot or by other code, they cannot be trained on together"
+            )
+    sample_offsets = np.cumsum([0, *(len(d.features) for d in datasets[:-1])])
+    episode_offsets = np.cumsum([0, *(int(d.episodes.max()) + 1 for d in datasets[:-1])])
+    columns: dict[str, np.ndarray | None] = {}
+    for name in Executions._fields:
+        values = [getattr(d.executions, name) for d in datasets]
+        if name in ("start", "stop"):
+            values = [v + o for v, o in zip(values, sample_offsets, strict=True)]
+        elif name == "episode":
+            values = [v + o for v, o in zip(values, episode_offsets, strict=True)]
+        columns[name] = None if any(v is None for v in values) else np.concatenate(values)
+    manifest = {key: first.manifest[key] for key in ("format", "version", *_SAME) if key in first.manifest}
+    manifest["sources"] = [source for d in datasets for source in d.sources]
+    manifest["episodes"] = [
+        {**entry, "index": entry["index"] + int(offset)}
+        for d, offset in zip(datasets, episode_offsets, strict=True)
+        for entry in d.manifest.get("episodes", [])
+    ]
+    return Dataset(
+        path=first.path,
+        manifest=manifest,
+        features=np.concatenate([d.features for d in datasets]),
+        labels=np.concatenate([d.labels for d in datasets]),
+        episodes=np.concatenate([d.episodes + o for d, o in zip(datasets, episode_offsets, strict=True)]),
+        t_ns=np.concatenate([d.t_ns for d in datasets]),
+        executions=Executions(**columns),
     )
 
 

@@ -28,7 +28,7 @@ from typing import Any, NamedTuple
 
 import numpy as np
 
-from cli.detector.collect.store import Dataset, load_dataset, load_demos
+from cli.detector.collect.store import Dataset, load_dataset, load_datasets, load_demos
 from services.detector.baseline import CHECKS, Baseline
 from services.detector.bundle import PRETRAINED_FILE, Bundle, model_file, read_bundle_manifest
 from services.detector.config import DETECT_LABELS
@@ -51,7 +51,7 @@ __all__ = [
     "score",
     "segmentation",
     "targets",
-    "training_seed",
+    "training_data",
 ]
 
 MODELS = ("pretrained", "finetuned", "finetuned_executions", "scratch")
@@ -74,17 +74,20 @@ class Judged(NamedTuple):
     missing: dict[str, str]
 
 
-def training_seed(info: dict[str, Any]) -> int | None:
-    """The seed of the random executions the model was trained on, as model.json records it."""
-    return (info.get("data") or {}).get("random", {}).get("seed")
+def training_data(info: dict[str, Any]) -> dict[str, Any]:
+    """What model.json says of the random executions the model was trained on (``paths``, ``seeds``;
+    a model.json from before training took several datasets names one ``path`` and ``seed``)."""
+    data = dict((info.get("data") or {}).get("random", {}))
+    if "path" in data:
+        data["paths"], data["seeds"] = [data.pop("path")], [data.pop("seed", None)]
+    return data
 
 
 def check_held_out(info: dict[str, Any], seed: int, where: str) -> None:
-    """Refuse held-out data of the training data's seed: the same seed is the same episodes."""
-    trained = training_seed(info)
-    if trained is not None and trained == seed:
+    """Refuse held-out data of a training dataset's seed: the same seed is the same episodes."""
+    if seed in training_data(info).get("seeds", []):
         raise DatasetError(
-            f"{where} has seed {seed}, the seed of the data the model was trained on (model.json): "
+            f"{where} has seed {seed}, a seed of the data the model was trained on (model.json): "
             "held-out executions need another seed (--seed)"
         )
 
@@ -286,12 +289,12 @@ def _above(name: str, mine: float | None, base: float | None) -> dict[str, str]:
 
 
 def load_training(info: dict[str, Any]) -> Dataset | str:
-    """The training dataset model.json names, or why it cannot be read (the baseline then is not fitted)."""
-    path = (info.get("data") or {}).get("random", {}).get("path")
-    if not path:
+    """The training data model.json names, or why it cannot be read (the baseline then is not fitted)."""
+    paths = training_data(info).get("paths")
+    if not paths:
         return "model.json names no training data"
     try:
-        return load_dataset(Path(path))
+        return load_datasets([Path(p) for p in paths])
     except DatasetError as error:
         return f"the training data cannot be read: {error}"
 
@@ -333,7 +336,7 @@ def _data_summary(data: Dataset, info: dict[str, Any]) -> dict[str, Any]:
         "failures": int((~ex.success).sum()),
         "by_label": by_label,
     }
-    return {"test": test, "train": (info.get("data") or {}).get("random", {})}
+    return {"test": test, "train": training_data(info)}
 
 
 def evaluate(

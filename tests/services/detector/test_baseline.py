@@ -3,12 +3,15 @@ feature vectors and on a tiny dataset collected in the twin."""
 
 from __future__ import annotations
 
+import shutil
+
 import numpy as np
 import pytest
 
 from cli.detector.collect.collector import collect
 from cli.detector.collect.config import CollectConfig
-from cli.detector.collect.store import load_dataset
+from cli.detector.collect.store import load_dataset, load_datasets
+from cli.detector.evaluate.benchmark import fit_baseline
 from services.detector.baseline import CHECKS, Baseline, check_values
 from services.detector.errors import DatasetError, DetectorError
 from services.detector.features import features_for
@@ -89,6 +92,17 @@ def test_fitted_on_a_collected_dataset_it_ranks_the_failures_above_the_successes
     failed = ~ex.success[judged]
     assert failed.sum() >= 2 and (p[failed] > 0.5).all()
     assert auroc(failed, p) >= 0.9
+
+
+def test_fitted_on_several_datasets_it_counts_the_successes_of_each(episodes, tmp_path):
+    """The same four episodes twice (a copy elsewhere): every group has twice the successes."""
+    shutil.copytree(episodes.path, tmp_path / "copy")
+    one = fit_baseline(episodes).describe()
+    both = fit_baseline(load_datasets([episodes.path, tmp_path / "copy"])).describe()
+    assert set(both) == set(one)
+    for label, groups in one.items():
+        for obj, entry in groups.items():
+            assert both[label][obj]["successes"] == 2 * entry["successes"], (label, obj)
 
 
 def test_the_collector_records_the_rts_that_triggered_during_each_execution(episodes):

@@ -15,13 +15,14 @@ from cli.detector.collect.config import CollectConfig, DemoConfig
 from cli.detector.collect.demos import record_demos
 from cli.detector.collect.episode import Recorder
 from cli.detector.collect.faults import FAILURE_KINDS, draw_fault
-from cli.detector.collect.store import DEMOS_FILE, MANIFEST, load_dataset, load_demos
+from cli.detector.collect.store import DEMOS_FILE, MANIFEST, load_dataset, load_datasets, load_demos
 from cli.detector.collect.tasks import draw_task
 from cli.main import app
 from common.errors import ConfigError
 from services.detector.errors import DatasetError
 from services.detector.labels import IDLE, label_map
 from services.planner.templates import load_template_params
+from tests.services.detector.tiny import write_tiny_dataset
 
 PLUG = CollectConfig(episodes=2, seed=3, scenes={"plug": 1.0}, failure_rate=1.0, episodes_per_shard=1)
 """Two unplugging episodes, each with a fault: the shortest plans the collector makes."""
@@ -139,6 +140,21 @@ def test_the_command_line_collects_a_tiny_dataset(tmp_path):
     assert again.exit_code == 2 and "not empty" in again.output
 
 
+def test_the_command_line_injects_only_the_fault_kinds_asked_for(tmp_path):
+    """Seed 6's first episode unplugs, which allows a missed grasp or a stuck plug: asked for, stuck."""
+    out = tmp_path / "data"
+    args = ["--episodes", "1", "--seed", "6", "--failure-rate", "1", "--fault", "stuck", "--out", str(out)]
+    done = runner.invoke(app, ["detector", "collect", *args])
+    assert done.exit_code == 0, done.output
+    data = load_dataset(out)
+    assert data.manifest["config"]["faults"] == ["stuck"]
+    aimed = data.executions.fault[data.executions.fault >= 0]
+    assert [FAILURE_KINDS[k] for k in aimed] == ["stuck"]
+    refused = runner.invoke(app, ["detector", "collect", "--fault", "fall", "--out", str(tmp_path / "x")])
+    assert refused.exit_code == 2 and "fault kinds must be some of" in refused.output
+    assert "'fall'" in refused.output and not (tmp_path / "x").exists()
+
+
 @pytest.mark.parametrize(
     ("option", "value", "message"),
     [("--failure-rate", "1.5", "less than or equal to 1"), ("--workers", "0", "greater than or equal to 1")],
@@ -177,3 +193,33 @@ def test_an_object_in_the_way_makes_the_move_to_it_fail_by_the_twins_ground_trut
     for kinds in (["fall"], [], "in_the_way"):
         with pytest.raises(ConfigError, match="fault kinds must be a non-empty collection"):
             draw_fault(rng, plan.actions, recorder.sim.scene.movable, approach, kinds=kinds)
+
+
+def test_several_datasets_load_as_one_with_their_episodes_numbered_on(tmp_path):
+    first = load_dataset(write_tiny_dataset(tmp_path / "a", episodes=4, seed=0))
+    second = load_dataset(write_tiny_dataset(tmp_path / "b", episodes=2, seed=1))
+    both = load_datasets([first.path, second.path])
+    assert np.unique(both.episodes).tolist() == list(range(6))
+    sources = [(s["path"], s["config"]["seed"]) for s in both.sources]
+    assert sources == [(str(first.path), 0), (str(second.path), 1)]
+    assert np.array_equal(both.episode(4)[0], second.episode(0)[0])
+    assert [e["index"] for e in both.manifest["episodes"]] == list(range(6))
+    assert both.manifest["episodes"][4]["samples"] == len(second.episode(0)[0])
+    k = len(first.executions)
+    assert len(both.executions) == k + len(second.executions)
+    for i in range(len(second.executions)):
+        assert np.array_equal(both.trajectory(k + i), second.trajectory(i))
+        assert both.executions.success[k + i] == second.executions.success[i]
+        assert both.executions.episode[k + i] == second.executions.episode[i] + 4
+    assert load_datasets([first.path]).sources == first.sources
+
+
+def test_datasets_given_twice_or_of_other_features_are_not_loaded_together(tmp_path):
+    first = write_tiny_dataset(tmp_path / "a")
+    with pytest.raises(DatasetError, match="is given more than once"):
+        load_datasets([first, tmp_path / "." / "a"])
+    other = write_tiny_dataset(tmp_path / "b")
+    manifest = json.loads((other / MANIFEST).read_text())
+    (other / MANIFEST).write_text(json.dumps({**manifest, "features": [f"x{i}" for i in range(6)]}))
+    with pytest.raises(DatasetError, match=r"b and .*a differ in their features"):
+        load_datasets([first, other])

@@ -9,7 +9,7 @@ import dataclasses
 import pytest
 import torch
 
-from cli.detector.collect.store import load_dataset, load_demos
+from cli.detector.collect.store import load_dataset, load_datasets, load_demos
 from services.detector.bundle import PRETRAINED_FILE, load_bundle, model_file, read_bundle_manifest
 from services.detector.checkpoint import load_checkpoint
 from services.detector.config import (
@@ -96,7 +96,9 @@ def test_fine_tuned_models_differ_from_the_pre_trained_one_and_from_each_other(t
 def test_model_json_says_what_made_the_models(trained, inputs):
     _, info, heard = trained
     assert info["preset"]["name"] == "tiny" and info["seed"] == 1 and info["window"] == WINDOW
-    assert info["data"]["random"]["path"] == str(inputs[0].path) and info["data"]["random"]["episodes"] == 4
+    random = info["data"]["random"]
+    assert (random["paths"], random["seeds"], random["episodes"]) == ([str(inputs[0].path)], [0], 4)
+    assert random["by_label"]["pick"] == {"executions": 4, "success": 3, "failure": 1}
     assert info["data"]["demos"] == {
         "path": "demos",
         "seed": 1,
@@ -145,12 +147,22 @@ def test_a_resume_on_other_data_is_refused_naming_what_differs(trained, inputs, 
         train_bundle(data, demos, tmp_path, TINY, seed=1, progress=kill_in_action, **CONFIGS)
     config = {**data.manifest["config"], "seed": 9}
     other = dataclasses.replace(data, manifest={**data.manifest, "config": config})
-    with pytest.raises(DetectorError, match=r"started on other data.*random seed 0 then, 9 now"):
+    with pytest.raises(DetectorError, match=r"started on other data.*random seeds \[0\] then, \[9\] now"):
         train_bundle(other, demos, tmp_path, TINY, seed=1, resume=True, **CONFIGS)
     assert load_checkpoint(tmp_path / "action.pt").step == 20
     moved = dataclasses.replace(data, path=tmp_path / "elsewhere")  # the same data, found elsewhere
     resumed = train_bundle(moved, demos, tmp_path, TINY, seed=1, resume=True, **CONFIGS)
     assert resumed["versions"] == trained[1]["versions"]
+
+
+def test_a_run_trains_on_several_datasets_and_says_which(inputs, tmp_path):
+    more = write_tiny_dataset(tmp_path / "more", episodes=2, seed=5)
+    data = load_datasets([inputs[0].path, more])
+    info = train_bundle(data, inputs[1], tmp_path / "model", TINY, seed=1, **CONFIGS)
+    random = info["data"]["random"]
+    assert (random["paths"], random["seeds"]) == ([str(inputs[0].path), str(more)], [0, 5])
+    assert (random["episodes"], random["executions"]) == (6, 24)
+    assert info["files"][model_file("pick", "executions")]["windows"] == 6 * TINY.end_windows
 
 
 def test_a_run_that_left_only_its_run_file_is_refused_on_resume_if_unreadable_and_forced_away(

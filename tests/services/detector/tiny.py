@@ -63,7 +63,8 @@ def write_tiny_dataset(out: Path, episodes: int = 4, seed: int = 0) -> Path:
     half = (episodes + 1) // 2
     first = write_shard(out / "shard-0000.npz", made[:half], 0)
     second = write_shard(out / "shard-0001.npz", made[half:], first["executions"])
-    write_manifest(out, {**_manifest("random", seed), "shards": [first, second]})
+    episodes = [{"index": i, "samples": len(episode.labels)} for i, episode in made]
+    write_manifest(out, {**_manifest("random", seed), "shards": [first, second], "episodes": episodes})
     return out
 
 
