@@ -146,20 +146,26 @@ class FineTuneConfig(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_f
     It uses the inner loop's optimizer and rate, which is what Reptile's weights
     were meta-trained to adapt from. ``batch_size`` 0 means every window each step;
     ``balanced`` draws half of each batch from each class (a label's failures are
-    a few percent to a third of its executions).
+    a few percent to a third of its executions). ``head_only`` steps the output
+    layer alone, the encoder kept as pre-trained.
     """
 
     steps: Positive = 10
     lr: LearningRate = 1e-2
     batch_size: Annotated[int, msgspec.Meta(ge=0)] = 0
     balanced: bool = False
+    head_only: bool = False
     seed: int = 0
     threads: Positive = 1
 
 
 def _batched_fine_tune() -> FineTuneConfig:
-    """Fine-tuning from executions: balanced batches of 128 windows."""
-    return FineTuneConfig(batch_size=128, balanced=True)
+    """Fine-tuning from executions: balanced batches of 128 windows, the output layer alone.
+
+    All weights at the inner rate swung from one run to the next (the same 600 episodes: pick's F1
+    1.00, then 0.34 once the relation features were added; pour 0.83 to 0.64 with 300 episodes more);
+    the head alone moves the decision, not what the encoder learnt (README, Measured)."""
+    return FineTuneConfig(batch_size=128, balanced=True, head_only=True)
 
 
 def _balanced_scratch() -> SupervisedConfig:

@@ -14,9 +14,19 @@ with and the target it puts it on, pours it into or pulls it from (:func:`contex
 - ``object.present`` (1 when the context names an object the twin observes, else 0 and the object
   features are 0), ``object.x/y/z/qw/qx/qy/qz`` (world), ``object_in_<hand>.x/.../qz`` (its pose in
   each hand's frame);
-- ``target.present``, ``target.x/y/z`` (world) and ``target_from_object.x/y/z`` (target minus object).
+- ``target.present``, ``target.x/y/z`` (world) and ``target_from_object.x/y/z`` (target minus object);
+- relations, from the features above: ``target_from_object.log_xy`` (log of the horizontal distance,
+  m), ``object_in_<hand>.log_distance`` (log of the distance from each hand) and ``object.tilt`` (its
+  z axis from world up, rad); 0 where the object (or target) is absent.
 
-With OpenArm (18 joints, two hands) that is 54 + 14 + 2 + 22 + 7 = 99 features.
+With OpenArm (18 joints, two hands) that is 54 + 14 + 2 + 22 + 7 + 4 = 103 features.
+
+Why the relations: the models normalise each feature by its spread over the data, tens of cm for a
+position, so the few cm between a bottle resting on its coaster and one set down beside it was a
+fraction of a standard deviation, and the Detect Model missed most such places (place F1 0.85 on
+300 held-out episodes, against 0.96 for the baseline's hand-made distance check). A logarithm spreads
+the mm-to-cm range that decides such outcomes over the scale (``LOG_FLOOR`` keeps it finite at 0):
+with them 0.94 on the same episodes (services/detector/README.md, Measured).
 """
 
 from __future__ import annotations
@@ -33,12 +43,14 @@ from common.robot.transforms import pose_to_arrays, quat_conjugate, quat_mul, qu
 from services.detector.errors import DatasetError
 from services.detector.labels import label_map
 
-__all__ = ["NO_CONTEXT", "FeatureContext", "Features", "context_of", "features_for"]
+__all__ = ["LOG_FLOOR", "NO_CONTEXT", "FeatureContext", "Features", "context_of", "features_for"]
 
 _POSE = ("x", "y", "z", "qw", "qx", "qy", "qz")
 _XYZ = ("x", "y", "z")
 _FROM = ("pick",)
 """Actions whose target-role argument is where the object comes from, not where it goes."""
+LOG_FLOOR = 1e-3
+"""Added to a distance (m) before its logarithm: 1 mm, below which the twin's noise decides anyway."""
 
 
 class FeatureContext(NamedTuple):
@@ -81,6 +93,16 @@ class Features:
             *(f"target.{c}" for c in _XYZ),
             *(f"target_from_object.{c}" for c in _XYZ),
         ]
+        index = {name: i for i, name in enumerate(names)}
+        self._present = index["object.present"], index["target.present"]
+        self._offset = [index[f"target_from_object.{c}"] for c in ("x", "y")]
+        self._in_hand = [[index[f"object_in_{hand}.{c}"] for c in _XYZ] for hand in self.hands]
+        self._quat = [index[f"object.{c}"] for c in ("qw", "qx", "qy", "qz")]
+        names += [
+            "target_from_object.log_xy",
+            *(f"object_in_{hand}.log_distance" for hand in self.hands),
+            "object.tilt",
+        ]
         self.names: tuple[str, ...] = tuple(names)
         self._order: dict[tuple[str, ...], np.ndarray] = {}
 
@@ -104,7 +126,8 @@ class Features:
         parts.append(np.array([observed.tracking_error.get(hand, 0.0) for hand in self.hands]))
         parts += self._object(observed, context.object, hands)
         parts.append(self._target(observed, context))
-        return np.concatenate(parts).astype(np.float32)
+        vector = np.concatenate(parts)
+        return np.concatenate([vector, self._relations(vector)]).astype(np.float32)
 
     def _joint_order(self, names: tuple[str, ...]) -> np.ndarray:
         order = self._order.get(names)
@@ -131,6 +154,15 @@ class Features:
             inverse = quat_conjugate(hq)
             parts += [quat_rotate(inverse, position - hp), _canonical(quat_mul(inverse, quat))]
         return parts
+
+    def _relations(self, vector: np.ndarray) -> np.ndarray:
+        """The relation features of the vector of every other feature (module docstring)."""
+        obj, target = vector[self._present[0]], vector[self._present[1]]
+        log_xy = np.log(np.linalg.norm(vector[self._offset]) + LOG_FLOOR)
+        in_hand = [np.log(np.linalg.norm(vector[i]) + LOG_FLOOR) for i in self._in_hand]
+        up = quat_rotate(vector[self._quat], (0.0, 0.0, 1.0))[2] if obj else 1.0
+        tilt = np.arccos(np.clip(up, -1.0, 1.0))
+        return np.array([obj * target * log_xy, *(obj * d for d in in_hand), obj * tilt])
 
     def _target(self, observed: ObservedState, context: FeatureContext) -> np.ndarray:
         if context.target not in observed.objects:

@@ -175,7 +175,7 @@ def fine_tune(
     labels = check_labels(labels, len(x), 2)
     rng = np.random.default_rng(config.seed)
     tuned = copy.deepcopy(model).train()
-    optimizer = inner_optimizer(tuned, config.lr)
+    optimizer = inner_optimizer(tuned.out if config.head_only else tuned, config.lr)
     xs, ys = torch.from_numpy(x), torch.from_numpy(labels)
     with torch.random.fork_rng():
         torch.manual_seed(config.seed)

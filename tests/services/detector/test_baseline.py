@@ -63,7 +63,7 @@ def test_an_unseen_object_uses_the_label_wide_thresholds_and_an_unfitted_label_i
         baseline.p_failure("place", "bottle", start, end)
     with pytest.raises(DetectorError, match="no checks for label 'idle'"):
         check_values("idle", NAMES, start, end)
-    with pytest.raises(DatasetError, match=r"must be \(N, 99\) feature vectors"):
+    with pytest.raises(DatasetError, match=r"must be \(N, 103\) feature vectors"):
         check_values("pick", NAMES, start[:, :5], end[:, :5])
 
 

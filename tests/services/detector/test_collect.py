@@ -67,7 +67,7 @@ def test_the_manifest_matches_the_arrays(plug_data):
     assert dict(zip(manifest["labels"], by_label.tolist(), strict=True)) == counts["samples_by_label"]
     assert [e["samples"] for e in manifest["episodes"]] == np.bincount(plug_data.episodes).tolist()
     features, labels = plug_data.episode(1)
-    assert features.shape == (manifest["episodes"][1]["samples"], 99) and len(labels) == len(features)
+    assert features.shape == (manifest["episodes"][1]["samples"], 103) and len(labels) == len(features)
     assert len(ex) == counts["executions"] == sum(s["executions"] for s in manifest["shards"])
     for label, row in counts["by_label"].items():
         mine = ex.label == manifest["labels"].index(label)

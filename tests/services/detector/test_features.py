@@ -5,10 +5,16 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from common.messages import Action, Header, JointState, ObservedState, SetNoise
-from common.robot.transforms import pose_to_arrays, quat_conjugate, quat_rotate
+from common.messages import Action, Header, JointState, MoveObject, ObservedState, SetNoise
+from common.robot.transforms import (
+    pose_from_arrays,
+    pose_to_arrays,
+    quat_conjugate,
+    quat_from_axis_angle,
+    quat_rotate,
+)
 from services.detector.errors import DatasetError
-from services.detector.features import FeatureContext, context_of, features_for
+from services.detector.features import LOG_FLOOR, FeatureContext, context_of, features_for
 from services.detector.labels import IDLE, LabelError, label_map, load_labels
 from services.planner.templates.actions import TEMPLATES
 from services.twin.sim import Sim
@@ -30,8 +36,8 @@ def coaster() -> Sim:
 
 def test_every_feature_is_named_once_and_the_vector_has_that_length(features, coaster):
     vector = features.vector(coaster.observe(H), FeatureContext("bottle", "coaster"))
-    assert len(set(features.names)) == len(features.names) == len(features) == 99
-    assert vector.shape == (99,) and vector.dtype == np.float32
+    assert len(set(features.names)) == len(features.names) == len(features) == 103
+    assert vector.shape == (103,) and vector.dtype == np.float32
 
 
 def test_a_joint_reads_where_the_twin_put_it(features, coaster):
@@ -57,10 +63,28 @@ def test_the_object_and_target_are_where_the_twin_has_them_and_in_each_hand(feat
     assert [vector[f"object_in_right.{c}"] for c in "xyz"] == pytest.approx(in_hand, abs=1e-5)
 
 
+def test_the_relations_are_log_distances_and_the_objects_tilt(features, coaster):
+    """The bottle stands upright on the table; set 5 cm beside the coaster's centre, then tipped over."""
+    coaster.reset(seed=0)
+    context = FeatureContext("bottle", "coaster")
+    target = coaster.true_pose("coaster")[0]
+    coaster.inject(MoveObject("bottle", pose_from_arrays(target + np.array([0.05, 0.0, 0.1]))))
+    vector = dict(zip(features.names, features.vector(coaster.observe(H), context), strict=True))
+    bottle = np.array([vector[f"object.{c}"] for c in "xyz"])
+    assert vector["target_from_object.log_xy"] == pytest.approx(np.log(0.05 + LOG_FLOOR), abs=2e-3)
+    in_left = np.linalg.norm([vector[f"object_in_left.{c}"] for c in "xyz"])
+    assert vector["object_in_left.log_distance"] == pytest.approx(np.log(in_left + LOG_FLOOR), abs=1e-5)
+    assert vector["object.tilt"] == pytest.approx(0.0, abs=0.02)
+    tipped = quat_from_axis_angle((1.0, 0.0, 0.0), np.pi / 2)
+    coaster.inject(MoveObject("bottle", pose_from_arrays(bottle, tipped)))
+    vector = dict(zip(features.names, features.vector(coaster.observe(H), context), strict=True))
+    assert vector["object.tilt"] == pytest.approx(np.pi / 2, abs=0.02)
+
+
 def test_without_a_context_the_object_features_are_zero(features, coaster):
     vector = dict(zip(features.names, features.vector(coaster.observe(H)), strict=True))
     object_features = [v for name, v in vector.items() if name.startswith(("object", "target"))]
-    assert len(object_features) == 29 and not any(object_features)
+    assert len(object_features) == 33 and not any(object_features)
 
 
 def test_a_state_missing_a_joint_is_refused_naming_it(features):

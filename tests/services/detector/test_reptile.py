@@ -99,6 +99,19 @@ def test_fine_tuning_a_reptile_model_in_ten_steps_lowers_its_loss_and_keeps_the_
     assert not tuned.training
 
 
+def test_fine_tuning_the_head_only_keeps_the_encoder_as_pre_trained(detect_config, windows):
+    x, y = windows
+    pre = pretrain_detect_model(
+        detect_config, x, y, _phases(y), ReptileConfig(iterations=5, shots=8), features=FEATURES
+    ).model
+    labels = (y == 1).astype(np.int64)
+    tuned, losses = reptile.fine_tune(pre, x, labels, FineTuneConfig(steps=10, head_only=True))
+    weights, tuned_weights = pre.state_dict(), tuned.state_dict()
+    changed = {k for k in weights if not torch.equal(weights[k], tuned_weights[k])}
+    assert changed == {"out.weight", "out.bias"}
+    assert np.mean(losses[-3:]) < np.mean(losses[:3])
+
+
 def _ends_of(action: np.ndarray) -> np.ndarray:
     """Every third window an end window: success, failure alternating (the rest no end)."""
     ends = np.full(len(action), reptile.NOT_AN_END)
