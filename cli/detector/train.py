@@ -3,7 +3,9 @@
 
 ``--quick`` is the fresh clone's way to a model in minutes: the ``smoke`` preset, and a small dataset
 and demonstrations collected first where ``--data`` / ``--demos`` hold none. Without it a missing
-dataset is refused, naming the command that makes one.
+dataset is refused, naming the command that makes one. The data is read and checked
+(``pipeline.check_inputs``) before ``--out`` is touched, so ``--force`` does not delete a model for
+data it then cannot train from.
 """
 
 from __future__ import annotations
@@ -86,7 +88,10 @@ def _with_bars(run: Callable[[Callable[[Any], None]], dict[str, Any]]) -> dict[s
 def train(
     data: Annotated[
         list[Path] | None,
-        typer.Option(help="the random executions (rtamp detector collect); repeat to train on several"),
+        typer.Option(
+            help="the random executions (rtamp detector collect; default runs/detector/data/random); "
+            "repeat to train on several"
+        ),
     ] = None,
     demos: Annotated[Path, typer.Option(help="the demonstrations (rtamp detector demos)")] = DEFAULT_DEMOS,
     out_dir: Annotated[Path, typer.Option("--out", help="model directory to write")] = MODEL_DIR,
@@ -106,7 +111,7 @@ def train(
     """
     from cli.detector.collect.store import load_datasets, load_demos
     from common.errors import RtampError
-    from services.detector.pipeline import prepare_model_dir, train_bundle
+    from services.detector.pipeline import check_inputs, prepare_model_dir, train_bundle
 
     data = data or [DEFAULT_DATA]
     if paper and quick:
@@ -116,10 +121,11 @@ def train(
     if not quick:
         _refuse_missing(data, demos)
     try:
-        directory = prepare_model_dir(out_dir, resume=resume, force=force)
         if quick:
             _collect_missing(data[0], demos, seed)
         dataset, demonstrations = load_datasets(data), load_demos(demos)
+        check_inputs(dataset, demonstrations)
+        directory = prepare_model_dir(out_dir, resume=resume, force=force)
     except RtampError as error:
         raise refuse(str(error)) from None
     name = "paper" if paper else "smoke" if quick else "quick"

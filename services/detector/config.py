@@ -164,7 +164,7 @@ def _batched_fine_tune() -> FineTuneConfig:
 
     All weights at the inner rate swung from one run to the next (the same 600 episodes: pick's F1
     1.00, then 0.34 once the relation features were added; pour 0.83 to 0.64 with 300 episodes more);
-    the head alone moves the decision, not what the encoder learnt (README, Measured)."""
+    the head alone re-weights what the encoder computes without changing it (README, Measured)."""
     return FineTuneConfig(batch_size=128, balanced=True, head_only=True)
 
 

@@ -63,6 +63,7 @@ from services.detector.examples import (
     execution_end_windows,
     execution_windows,
 )
+from services.detector.features import features_for
 from services.detector.labels import IDLE
 from services.detector.reptile import NOT_AN_END
 from services.detector.training import (
@@ -74,7 +75,7 @@ from services.detector.training import (
 )
 from services.detector.windows import END
 
-__all__ = ["STAGES", "StageProgress", "prepare_model_dir", "train_bundle"]
+__all__ = ["STAGES", "StageProgress", "check_inputs", "prepare_model_dir", "train_bundle"]
 
 RUN_FILE = "run.json"
 """The data a model directory's run trains on, written when it starts."""
@@ -246,6 +247,23 @@ def _by_label(run: _Run, ends: EndWindows) -> Examples:
     }
 
 
+def check_inputs(data: RandomData, demos: DemoData) -> None:
+    """Refuse what a run cannot train from, before it writes anything: demonstrations of other features
+    than the dataset's, or a dataset whose robot's state vector has changed since it was collected (by
+    older code: the service would refuse the models made from it)."""
+    features = tuple(data.feature_names)
+    if tuple(demos.manifest.get("features", features)) != features:
+        raise DatasetError(
+            "the demonstrations' features differ from the dataset's (collected by other code?)"
+        )
+    robot = data.manifest.get("robot")
+    if robot and features != features_for(robot).names:
+        raise DatasetError(
+            f"{data.path}: its {len(features)} features are not the {len(features_for(robot))} of {robot}'s "
+            "state vector, which the service judges (collected by older code): collect it again"
+        )
+
+
 def train_bundle(
     data: RandomData,
     demos: DemoData,
@@ -269,11 +287,8 @@ def train_bundle(
     ``model.json``.
     """
     preset = named_preset(preset) if isinstance(preset, str) else preset
+    check_inputs(data, demos)
     features, labels = list(data.feature_names), list(data.label_names)
-    if list(demos.manifest.get("features", features)) != features:
-        raise DatasetError(
-            "the demonstrations' features differ from the dataset's (collected by other code?)"
-        )
     action_config = action_config or ActionModelConfig(
         n_features=len(features), n_labels=len(labels), downsample=preset.downsample
     )

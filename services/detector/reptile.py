@@ -169,13 +169,17 @@ def fine_tune(
     """A fine-tuned copy of pre-trained ``model`` on windows ``x`` (N, T, F) with binary ``labels`` (N,).
 
     The pre-trained model is left as it was, so one pre-training serves every
-    action. Returns (fine-tuned model in eval mode, loss of each step).
+    action. ``config.head_only``: the encoder runs as it judges (no dropout, no gradients) and only
+    the output layer learns. Returns (fine-tuned model in eval mode, loss of each step).
     """
     x = check_windows(x, window=model.config.window, n_features=model.config.n_features)
     labels = check_labels(labels, len(x), 2)
     rng = np.random.default_rng(config.seed)
-    tuned = copy.deepcopy(model).train()
-    optimizer = inner_optimizer(tuned.out if config.head_only else tuned, config.lr)
+    tuned = copy.deepcopy(model)
+    trained = tuned.out if config.head_only else tuned
+    tuned.requires_grad_(False).eval()
+    trained.requires_grad_(True).train()
+    optimizer = inner_optimizer(trained, config.lr)
     xs, ys = torch.from_numpy(x), torch.from_numpy(labels)
     with torch.random.fork_rng():
         torch.manual_seed(config.seed)
@@ -183,7 +187,7 @@ def fine_tune(
             fine_tune_batch(xs, ys, rng, config.batch_size, config.balanced) for _ in range(config.steps)
         )
         losses = [gradient_step(tuned, optimizer, bx, by) for bx, by in batches]
-    return tuned.eval(), losses
+    return tuned.requires_grad_(True).eval(), losses
 
 
 def fine_tune_batch(

@@ -3,6 +3,9 @@ before it trains anything (the training itself: tests/services/detector/test_pip
 
 from __future__ import annotations
 
+import json
+import shutil
+
 import pytest
 import torch
 from typer.testing import CliRunner
@@ -38,6 +41,24 @@ def test_missing_data_is_refused_naming_the_path_and_the_command_that_makes_it(
     assert done.exit_code == 2
     assert f"rtamp detector {command} --out {tmp_path / 'none'}" in done.output and "--quick" in done.output
     assert not (tmp_path / "m").exists()
+
+
+def test_data_it_cannot_train_from_is_refused_before_force_replaces_the_model(inputs, tmp_path):
+    data, demos = inputs
+    model = tmp_path / "model"
+    model.mkdir()
+    (model / "model.json").write_text("{}")
+    twice = _train(
+        "--data", str(data), "--data", str(data), "--demos", str(demos), "--out", str(model), "--force"
+    )
+    assert twice.exit_code == 2 and "is given more than once" in twice.output
+    stale = tmp_path / "stale"
+    shutil.copytree(data, stale)
+    manifest = json.loads((stale / "manifest.json").read_text())
+    (stale / "manifest.json").write_text(json.dumps({**manifest, "robot": "openarm"}))
+    old = _train("--data", str(stale), "--demos", str(demos), "--out", str(model), "--force")
+    assert old.exit_code == 2 and "state vector" in old.output and "collect it again" in old.output
+    assert (model / "model.json").read_text() == "{}"
 
 
 def test_every_dataset_given_is_checked_and_quick_takes_one(inputs, tmp_path):

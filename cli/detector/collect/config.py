@@ -11,7 +11,7 @@ from typing import Annotated
 
 import msgspec
 
-from cli.detector.collect.faults import FAILURE_KINDS
+from cli.detector.collect.faults import FAILURE_KINDS, check_kinds
 from cli.detector.collect.tasks import FAMILIES
 from common.errors import ConfigError
 
@@ -29,7 +29,8 @@ Seed = Annotated[int, msgspec.Meta(ge=0, le=2**63 - 1)]
 class CollectConfig(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_fields=True):
     """Random executions: ``episodes`` of them, ``failure_rate`` the chance an episode gets a fault,
     ``faults`` the kinds it may be (:data:`~.faults.FAILURE_KINDS`; fewer to collect more of the rare
-    ones, e.g. the slips, target moves and spills few actions of a random dataset end in),
+    ones, e.g. the slips, target moves and spills few actions of a random dataset end in: an episode
+    whose plan allows none of them then gets no fault, so fewer than ``failure_rate`` have one),
     ``scenes`` the weight of each scene family (:data:`~.tasks.FAMILIES`), ``lead_s``/``settle_s`` the
     idle sim time before the plan and after its end, ``noise`` the twin's observation noise (on, as the
     detector will see it), ``episodes_per_shard`` how many episodes one npz file holds."""
@@ -47,11 +48,7 @@ class CollectConfig(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_fi
     episodes_per_shard: Count = 50
 
     def __post_init__(self) -> None:
-        unknown_faults = sorted(set(self.faults) - set(FAILURE_KINDS))
-        if unknown_faults or not self.faults:
-            raise ConfigError(
-                f"fault kinds must be some of {', '.join(FAILURE_KINDS)}; got {list(self.faults)}"
-            )
+        check_kinds(self.faults)
         unknown = sorted(set(self.scenes) - set(FAMILIES))
         if unknown:
             raise ConfigError(f"scenes {unknown} have no random tasks; scenes: {', '.join(FAMILIES)}")

@@ -49,7 +49,7 @@ from common.messages import (
 from common.robot.transforms import quat_from_axis_angle
 from services.detector.labels import label_map, step_name
 
-__all__ = ["FAILURE_KINDS", "Aim", "Fault", "draw_fault", "faults_for"]
+__all__ = ["FAILURE_KINDS", "Aim", "Fault", "check_kinds", "draw_fault", "faults_for"]
 
 
 class Fault(NamedTuple):
@@ -101,6 +101,15 @@ def faults_for(actions: list[Action], movable: Collection[str]) -> list[Aim]:
     return aims
 
 
+def check_kinds(kinds: Collection[str]) -> None:
+    """Refuse fault kinds that are none, or not all of :data:`FAILURE_KINDS`, naming them."""
+    unknown = [kinds] if isinstance(kinds, str) else sorted(set(kinds) - set(FAILURE_KINDS))
+    if unknown or not kinds:
+        raise ConfigError(
+            f"fault kinds must be a non-empty collection of {', '.join(FAILURE_KINDS)}; got {kinds!r}"
+        )
+
+
 def draw_fault(
     rng: np.random.Generator,
     actions: list[Action],
@@ -115,11 +124,7 @@ def draw_fault(
     pushes the object along it, past the fingertips.
     """
     kinds = FAILURE_KINDS if kinds is None else kinds
-    unknown = [kinds] if isinstance(kinds, str) else sorted(set(kinds) - set(FAILURE_KINDS))
-    if unknown or not kinds:
-        raise ConfigError(
-            f"fault kinds must be a non-empty collection of {', '.join(FAILURE_KINDS)}; got {kinds!r}"
-        )
+    check_kinds(kinds)
     aims = [aim for aim in faults_for(actions, movable) if aim.kind in kinds]
     if not aims:
         return None

@@ -151,7 +151,7 @@ def test_the_command_line_injects_only_the_fault_kinds_asked_for(tmp_path):
     aimed = data.executions.fault[data.executions.fault >= 0]
     assert [FAILURE_KINDS[k] for k in aimed] == ["stuck"]
     refused = runner.invoke(app, ["detector", "collect", "--fault", "fall", "--out", str(tmp_path / "x")])
-    assert refused.exit_code == 2 and "fault kinds must be some of" in refused.output
+    assert refused.exit_code == 2 and "fault kinds must be a non-empty collection of" in refused.output
     assert "'fall'" in refused.output and not (tmp_path / "x").exists()
 
 

@@ -110,6 +110,8 @@ def test_fine_tuning_the_head_only_keeps_the_encoder_as_pre_trained(detect_confi
     changed = {k for k in weights if not torch.equal(weights[k], tuned_weights[k])}
     assert changed == {"out.weight", "out.bias"}
     assert np.mean(losses[-3:]) < np.mean(losses[:3])
+    assert all(p.grad is None for name, p in tuned.named_parameters() if not name.startswith("out."))
+    assert all(p.requires_grad for p in tuned.parameters()) and not tuned.training
 
 
 def _ends_of(action: np.ndarray) -> np.ndarray:
