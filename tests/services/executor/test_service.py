@@ -156,8 +156,13 @@ def module(tmp_path_factory) -> Iterator[Module]:
 
 @contextmanager
 def stack(module: Module, *, clocked: str = "[executor, reactivity]", reactivity: tuple[str, ...] = ()):
-    """A fresh twin, reactivity and executor on the module's router, all alive and ticking."""
+    """A fresh twin, reactivity and executor on the module's router, all alive and ticking.
+
+    The test's subscriptions are declared before the processes start: a publisher sends only to the
+    subscribers it knows of, and one declared as the executor started could miss its first plan event
+    (seen once under load: the plan's ``finished`` arrived, its ``accepted`` never)."""
     twin_settings = ("scene=plug", "noise=false", "clock=lockstep", f"clocked={clocked}", "geometry_hz=0")
+    traffic = Traffic(module.bus)
     with ExitStack() as running:
         procs = {
             "twin": running.enter_context(_start("twin", module.router, module.log_dir, *twin_settings)),
@@ -167,7 +172,6 @@ def stack(module: Module, *, clocked: str = "[executor, reactivity]", reactivity
         procs["executor"] = running.enter_context(_start("executor", module.router, module.log_dir))
         for name, proc in procs.items():
             _wait_alive(module.bus, proc, name)
-        traffic = Traffic(module.bus)
         traffic.wait(lambda: len(traffic.expected) > 3, "the executor's expected states", START_S)
         yield Stack(module.router, module.bus, traffic, procs, module.log_dir)
 
