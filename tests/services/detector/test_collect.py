@@ -211,7 +211,7 @@ def test_several_datasets_load_as_one_with_their_episodes_numbered_on(tmp_path):
         assert np.array_equal(both.trajectory(k + i), second.trajectory(i))
         assert both.executions.success[k + i] == second.executions.success[i]
         assert both.executions.episode[k + i] == second.executions.episode[i] + 4
-    assert load_datasets([first.path]).sources == first.sources
+    assert "sources" not in load_datasets([first.path]).manifest, "one directory loads as it is"
 
 
 def test_datasets_given_twice_or_of_other_features_are_not_loaded_together(tmp_path):

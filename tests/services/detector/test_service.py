@@ -186,6 +186,7 @@ def stack(module, recorder) -> Iterator[Stack]:
     rts.mkdir()
     (rts / f"{RT_NAME}.yaml").write_text(yaml.safe_dump(CARRY_RT))
     twin = ("scene=coaster", "noise=false", "clock=lockstep", "clocked=[executor, reactivity, detector]")
+    traffic = Traffic(bus)  # subscribed before the processes start, so it misses none of their messages
     procs = {
         "twin": _start("twin", router, log_dir, *twin, "geometry_hz=0"),
         "executor": _start("executor", router, log_dir),
@@ -198,7 +199,7 @@ def stack(module, recorder) -> Iterator[Stack]:
         procs["detector"] = _start("detector", router, log_dir, f"model_dir={model_dir}")
         for name, proc in procs.items():
             _wait_alive(bus, proc, name)
-        yield Stack(router, bus, Traffic(bus), plan, version)
+        yield Stack(router, bus, traffic, plan, version)
     finally:
         for proc in procs.values():
             proc.stop()
