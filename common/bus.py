@@ -43,8 +43,11 @@ def _in_wire_order(on_sample: Callable[[zenoh.Sample], None]) -> zenoh.handlers.
     after the other could reach their callbacks in either order. Lockstep and replay depend on that
     order (a plan update published before a tick-ack must reach the executor before the tick it
     released), so typed subscriptions are delivered in the order their link received them. Their
-    callbacks must therefore be quick (the services' decode and queue); subscriptions to every key
-    (recorder, echo), whose callbacks write files or print, keep a thread of their own.
+    callbacks must therefore be quick (the services' decode and queue): zenoh counts the lease on the
+    receiving task, so a batch whose callbacks take longer than ``lease_ms`` closes the link, and what
+    arrives before it reopens is lost (seen in a test process whose piled-up watchers decoded every
+    observed state five times over on a loaded machine: its link dropped every 4-5 s). Subscriptions
+    to every key (recorder, echo), whose callbacks write files or print, keep a thread of their own.
     """
     return zenoh.handlers.Callback(on_sample, indirect=False)
 
@@ -340,6 +343,12 @@ class Bus:
                 entity.undeclare()
         self._entities.clear()
         self.session.close()
+
+    def undeclare(self, entity: Any) -> None:
+        """Undeclare one publisher or subscription before the session closes (a watcher that is done,
+        on a session that lives on)."""
+        self._entities.remove(entity)
+        entity.undeclare()
 
     def _declare(self, entity: Any) -> Any:
         self._entities.append(entity)

@@ -21,9 +21,14 @@ class Traffic:
         self.cond = threading.Condition()
         self.timeout_s = timeout_s
         self.got: dict[type, list] = {}
-        for topic in topics:
-            into = self.got.setdefault(topic.type, [])
-            bus.subscribe(topic, self._into(into))
+        self._bus = bus
+        self._subs = [bus.subscribe(t, self._into(self.got.setdefault(t.type, []))) for t in topics]
+
+    def close(self) -> None:
+        """Stop watching (on a session that serves several tests, so their watchers do not pile up)."""
+        for sub in self._subs:
+            self._bus.undeclare(sub)
+        self._subs = []
 
     def _into(self, into: list) -> Callable[[msgspec.Struct], None]:
         def add(msg: msgspec.Struct) -> None:

@@ -110,6 +110,20 @@ def test_a_failing_callback_is_counted_and_the_subscription_keeps_working(bus):
     assert bus.stats.totals()["callback_errors"] == 1
 
 
+def test_an_undeclared_subscription_receives_nothing_more_and_the_others_go_on(router, bus):
+    done, going_on = Inbox(), Inbox()
+    first = bus.subscribe(OBSERVED, done)
+    bus.subscribe(OBSERVED, going_on)
+    with Bus(BusConfig(router=router), "sim", "peer") as peer:
+        pub = peer.publisher(OBSERVED)
+        wait_for(lambda: pub.publish(observed(0)) or len(done) > 0)
+        bus.undeclare(first)
+        received = len(done)
+        pub.publish(observed(1))
+        wait_for(lambda: going_on.items and going_on.items[-1].header.seq == 1)
+    assert len(done) == received
+
+
 def test_messages_of_two_topics_arrive_in_the_order_they_were_sent(router, bus):
     """Lockstep relies on it: what a peer publishes before its tick-ack reaches everyone before the tick
     that ack releases, whichever topic it travels on."""

@@ -57,6 +57,7 @@ from services.detector.config import DETECT_LABELS, DetectModelConfig, Supervise
 from services.detector.training import train_supervised
 from services.detector.windows import sliding_windows
 from tests.services.detector.test_judge import FEATURES, LABELS, TASK, TINY, drop, new_recorder, tiny_model
+from tests.tick_gate import TickGate
 from tests.traffic import Traffic as Watched
 
 START_S = 60.0
@@ -104,6 +105,7 @@ class Stack(NamedTuple):
     router: str
     bus: Bus
     traffic: Traffic
+    gate: TickGate
     plan: Plan
     version: str
 
@@ -179,14 +181,16 @@ def module(tmp_path_factory) -> Iterator[tuple[str, Bus, Path]]:
 
 @pytest.fixture(scope="module")
 def stack(module, recorder) -> Iterator[Stack]:
-    """Twin (coaster, noise off, lockstep clocking executor, reactivity and detector), executor,
-    reactivity (the carry RT only) and a detector on the model trained meanwhile."""
+    """Twin (coaster, noise off, lockstep clocking executor, reactivity, detector and the test's gate),
+    executor, reactivity (the carry RT only) and a detector on the model trained meanwhile."""
     router, bus, log_dir = module
     rts = log_dir / "rts"
     rts.mkdir()
     (rts / f"{RT_NAME}.yaml").write_text(yaml.safe_dump(CARRY_RT))
-    twin = ("scene=coaster", "noise=false", "clock=lockstep", "clocked=[executor, reactivity, detector]")
     traffic = Traffic(bus)  # subscribed before the processes start, so it misses none of their messages
+    gate = TickGate(bus)
+    clocked = f"clocked=[executor, reactivity, detector, {gate.name}]"
+    twin = ("scene=coaster", "noise=false", "clock=lockstep", clocked)
     procs = {
         "twin": _start("twin", router, log_dir, *twin, "geometry_hz=0"),
         "executor": _start("executor", router, log_dir),
@@ -199,15 +203,16 @@ def stack(module, recorder) -> Iterator[Stack]:
         procs["detector"] = _start("detector", router, log_dir, f"model_dir={model_dir}")
         for name, proc in procs.items():
             _wait_alive(bus, proc, name)
-        yield Stack(router, bus, traffic, plan, version)
+        yield Stack(router, bus, traffic, gate, plan, version)
     finally:
         for proc in procs.values():
             proc.stop()
 
 
 def run(s: Stack, plan_id: str, on_carry: Callable[[], None] = lambda: None) -> tuple[int, int]:
-    """Reset the twin's episode, run the plan as ``plan_id`` from its start (``on_carry`` once the carry
-    starts); the index of this run's first verdict and first reaction request."""
+    """Reset the twin's episode, run the plan as ``plan_id`` from its start (``on_carry`` at the tick the
+    carry starts, the twin's clock held meanwhile); the index of this run's first verdict and first
+    reaction request."""
     request_id = f"reset-{uuid.uuid4().hex[:8]}"
     s.bus.publisher(EPISODE).publish(EpisodeRequest(_header(), request_id, "reset"))
     s.traffic.first(Outcome, lambda o: o.request_id == request_id, "the twin's reset")
@@ -215,8 +220,10 @@ def run(s: Stack, plan_id: str, on_carry: Callable[[], None] = lambda: None) -> 
     s.traffic.wait(lambda: len(s.traffic.got[ExpectedState]) > seen + 10, "the executor in the new episode")
     marks = len(s.traffic.of(DetectorVerdict)), len(s.traffic.of(ReactionRequest))
     s.bus.publisher(PLAN).publish(msgspec.structs.replace(s.plan, plan_id=plan_id))
-    s.traffic.first(StepEvent, lambda e: e.plan_id == plan_id and e.step_id == "a1.carry", "the carry")
+    carry = s.traffic.got[StepEvent]  # (read by the gate on the session's receiving thread, which fills it)
+    s.gate.hold_when(lambda: any(e.plan_id == plan_id and e.step_id == "a1.carry" for e in carry), RUN_S)
     on_carry()
+    s.gate.release()
     return marks
 
 

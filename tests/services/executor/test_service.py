@@ -3,9 +3,10 @@
 The router and the planner (the slowest to start) serve the whole module; each
 test gets a fresh twin (plug scene, noise off, lockstep), reactivity and
 executor, so every run starts from the scene's start. The twin clocks the
-executor and the reactivity service, except in the test that kills the
-reactivity process: there it clocks the executor alone, so sim time goes on
-(and shows the robot holding still) while reactivity is down.
+executor, the reactivity service and the test's gate (which holds the clock at a
+tick where the test acts), except in the test that kills the reactivity process:
+there it clocks the executor and the gate, so sim time goes on (and shows the
+robot holding still) while reactivity is down.
 """
 
 from __future__ import annotations
@@ -63,6 +64,7 @@ from common.topics import (
     health_topic,
 )
 from services.reactivity.library import BUILTIN_DIR
+from tests.tick_gate import TickGate
 from tests.traffic import Traffic as Watched
 
 RTAMP = str(Path(sys.executable).parent / "rtamp")
@@ -104,11 +106,9 @@ class Traffic(Watched):
 
         return self.wait(found, what=f"PlanEvent {event!r}")
 
-    def step_started(self, step_id: str) -> None:
-        self.wait(
-            lambda: any(e.step_id == step_id and e.event == "started" for e in self.step_events),
-            what=f"step {step_id} started",
-        )
+    def has_started(self, step_id: str) -> bool:
+        """(Read on the session's receiving thread, by a gate's predicate: no lock needed there.)"""
+        return any(e.step_id == step_id and e.event == "started" for e in self.step_events)
 
 
 class Module(NamedTuple):
@@ -121,6 +121,7 @@ class Stack(NamedTuple):
     router: str
     bus: Bus
     traffic: Traffic
+    gate: TickGate
     procs: dict[str, Proc]
     log_dir: Path
 
@@ -155,15 +156,20 @@ def module(tmp_path_factory) -> Iterator[Module]:
 
 
 @contextmanager
-def stack(module: Module, *, clocked: str = "[executor, reactivity]", reactivity: tuple[str, ...] = ()):
-    """A fresh twin, reactivity and executor on the module's router, all alive and ticking.
+def stack(
+    module: Module, *, clocked: tuple[str, ...] = ("executor", "reactivity"), reactivity: tuple[str, ...] = ()
+):
+    """A fresh twin, reactivity and executor on the module's router, all alive and ticking; the twin's
+    clock also waits on the test's own gate (see ``tests.tick_gate``).
 
     The test's subscriptions are declared before the processes start: a publisher sends only to the
-    subscribers it knows of, and one declared as the executor started could miss its first plan event
-    (seen once under load: the plan's ``finished`` arrived, its ``accepted`` never)."""
-    twin_settings = ("scene=plug", "noise=false", "clock=lockstep", f"clocked={clocked}", "geometry_hz=0")
-    traffic = Traffic(module.bus)
+    subscribers it knows of, and one declared as the executor started could miss its first plan event."""
+    traffic, gate = Traffic(module.bus), TickGate(module.bus)
+    seats = ", ".join((*clocked, gate.name))
+    twin_settings = ("scene=plug", "noise=false", "clock=lockstep", f"clocked=[{seats}]", "geometry_hz=0")
     with ExitStack() as running:
+        running.callback(traffic.close)
+        running.callback(gate.close)
         procs = {
             "twin": running.enter_context(_start("twin", module.router, module.log_dir, *twin_settings)),
             "reactivity": _start("reactivity", module.router, module.log_dir, *reactivity),
@@ -173,7 +179,7 @@ def stack(module: Module, *, clocked: str = "[executor, reactivity]", reactivity
         for name, proc in procs.items():
             _wait_alive(module.bus, proc, name)
         traffic.wait(lambda: len(traffic.expected) > 3, "the executor's expected states", START_S)
-        yield Stack(module.router, module.bus, traffic, procs, module.log_dir)
+        yield Stack(module.router, module.bus, traffic, gate, procs, module.log_dir)
 
 
 def request_plan(s: Stack) -> str:
@@ -183,7 +189,7 @@ def request_plan(s: Stack) -> str:
         lambda: next((e for e in s.traffic.plan_events if e.request_id == request_id), None),
         what="the executor taking the planner's plan",
     )
-    assert accepted.event == "accepted", accepted
+    assert accepted.event == "accepted", s.traffic.plan_events
     return accepted.plan_id
 
 
@@ -223,14 +229,15 @@ def _arm_speed(obs: ObservedState, joints: set[str]) -> float:
 
 def test_killing_reactivity_holds_the_robot_still_and_its_restart_resumes_the_run(module):
     arm = set(load_robot().arm("right").joints)
-    with stack(module, clocked="[executor]") as s:
+    with stack(module, clocked=("executor",)) as s:
         plan_id = request_plan(s)
-        s.traffic.step_started("a0.reach")
+        s.gate.hold_when(lambda: s.traffic.has_started("a0.reach"), RUN_S)
         s.procs["reactivity"].signal(signal.SIGKILL)
-        # The router sees the killed process's link close at once, or at the latest when zenoh's
-        # transport lease (10 s) runs out without keep-alives: wait past that.
+        # The router sees the killed process's link close at once, or at the latest when the transport
+        # lease (BusConfig.lease_ms) runs out without keep-alives; sim time is held meanwhile.
         wait_for(lambda: "reactivity is not alive" in health(s).reason, timeout=20)
         assert health(s).state == "degraded"
+        s.gate.release()
         held = s.traffic.wait(
             lambda: next((e for e in reversed(s.traffic.expected) if e.holding), None), what="holding"
         ).header.stamp_ns
@@ -240,9 +247,7 @@ def test_killing_reactivity_holds_the_robot_still_and_its_restart_resumes_the_ru
             still = [o for o in s.traffic.observed if settled <= o.header.stamp_ns <= settled + half_s]
             steps = {e.step_id for e in s.traffic.expected if e.header.stamp_ns >= held}
         assert len(still) >= 40 and max(_arm_speed(o, arm) for o in still) < 0.01
-        # The hold comes when the executor learns of the loss (at once, or after zenoh's lease: the
-        # plan may have gone on meanwhile); from then on no step ends or begins.
-        assert len(steps) == 1, f"no step ended or began while reactivity was down: {steps}"
+        assert steps == {"a0.reach"}, f"no step ended or began while reactivity was down: {steps}"
         s.start_reactivity()
         s.traffic.plan_event("finished", plan_id)
         done = outcome(s)
@@ -267,15 +272,11 @@ def test_teleop_error_pauses_the_run_and_rtamp_teleop_resume_continues_it(module
     library = ("builtin_library=false", f"library=['{_pause_library(tmp_path)}']")
     with stack(module, reactivity=library) as s:
         plan_id = request_plan(s)
-        s.traffic.step_started("a0.reach")
+        s.gate.hold_when(lambda: s.traffic.has_started("a0.reach"), RUN_S)
         inject(s, SetEStop(pressed=True))
+        s.gate.release()
         request = s.traffic.wait(lambda: s.traffic.requests and s.traffic.requests[0], what="a request")
-        # The twin runs on while the test's injection travels (under load, as far as the pull): the request
-        # names the step the executor was running when the press was observed.
-        seen = request.header.stamp_ns
-        with s.traffic.cond:
-            running = next(e for e in reversed(s.traffic.expected) if e.header.stamp_ns <= seen)
-        assert request.plan_id == plan_id and request.step_id == running.step_id != "", (request, running)
+        assert request.plan_id == plan_id and request.step_id == "a0.reach", request
         assert "paused" in health(s).reason
         inject(s, SetEStop(pressed=False))
         wrong = rtamp("teleop", "resume", "--router", s.router, "--request", "nobody")
