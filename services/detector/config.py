@@ -159,13 +159,15 @@ class FineTuneConfig(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_f
     threads: Positive = 1
 
 
-def _batched_fine_tune() -> FineTuneConfig:
-    """Fine-tuning from executions: balanced batches of 128 windows, the output layer alone.
+def _executions_fine_tune() -> FineTuneConfig:
+    """Fine-tuning from executions: all weights, with the ``quick`` scratch training's counts and rate
+    (300 steps of balanced batches of 32 at 3e-4), so the two differ in their starting weights (and
+    Adam's beta1, the inner loop's 0), not in how long or how fast they learn.
 
-    All weights at the inner rate swung from one run to the next (the same 600 episodes: pick's F1
-    1.00, then 0.34 once the relation features were added; pour 0.83 to 0.64 with 300 episodes more);
-    the head alone re-weights what the encoder computes without changing it (README, Measured)."""
-    return FineTuneConfig(batch_size=128, balanced=True, head_only=True)
+    Thousands of labelled windows are not the seed's few: 10 steps at the inner rate swung labels from
+    one run to the next (pick's F1 1.00, then 0.34), and the output layer alone stayed below the model
+    trained from scratch on every label where they differed (README, Measured)."""
+    return FineTuneConfig(steps=300, lr=3e-4, batch_size=32, balanced=True)
 
 
 def _balanced_scratch() -> SupervisedConfig:
@@ -193,7 +195,7 @@ class Preset(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_fields=Tr
     action: SupervisedConfig
     reptile: ReptileConfig
     fine_tune: FineTuneConfig
-    fine_tune_executions: FineTuneConfig = msgspec.field(default_factory=_batched_fine_tune)
+    fine_tune_executions: FineTuneConfig = msgspec.field(default_factory=_executions_fine_tune)
     scratch: SupervisedConfig = msgspec.field(default_factory=_balanced_scratch)
     end_windows: Positive = 4
     end_spacing: Positive = 10
@@ -215,6 +217,7 @@ PRESETS: dict[str, Preset] = {
         action=SupervisedConfig(steps=120, save_every=40),
         reptile=ReptileConfig(iterations=400, save_every=100),
         fine_tune=FineTuneConfig(),
+        fine_tune_executions=FineTuneConfig(steps=120, lr=3e-4, batch_size=32, balanced=True),
         scratch=SupervisedConfig(steps=120, save_every=40, balanced=True),
     ),
     "paper": Preset(
