@@ -162,8 +162,10 @@ def stack(
     """A fresh twin, reactivity and executor on the module's router, all alive and ticking; the twin's
     clock also waits on the test's own gate (see ``tests.tick_gate``).
 
-    The test's subscriptions are declared before the processes start: a publisher sends only to the
-    subscribers it knows of, and one declared as the executor started could miss its first plan event."""
+    The test's subscriptions are declared before the processes start, so they miss none of their
+    messages, and undeclared at the end, so the module's session does not decode every observed state
+    once per earlier test (a starved receiving task let its 1 s lease expire under load: the link
+    dropped, and a plan's ``accepted`` with it)."""
     traffic, gate = Traffic(module.bus), TickGate(module.bus)
     seats = ", ".join((*clocked, gate.name))
     twin_settings = ("scene=plug", "noise=false", "clock=lockstep", f"clocked=[{seats}]", "geometry_hz=0")
