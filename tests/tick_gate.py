@@ -3,10 +3,13 @@
 A lockstep twin runs as fast as its clocked services ack (the plug scene's unplug takes 0.6 s of wall
 time on an idle machine), so a test that waits to see a step start and then injects a fault or kills
 a process races the plan: under load the plan can end first. Name the gate among the twin's
-``clocked`` services and it acks every tick until :meth:`TickGate.hold_when` stops it at the first
-tick its predicate holds for; the twin waits there while the test acts, and :meth:`TickGate.release`
-lets it go on. What the test publishes before the release reaches the twin before the ack (one
-session, one link, wire order), and the twin applies what it received before it steps.
+``clocked`` services and it acks every tick, which also keeps the twin from outrunning the test's
+session. :meth:`TickGate.hold_when` arms it: it stops at the first tick its predicate holds for, and
+the twin waits there while the test acts (:meth:`TickGate.wait_held`), until :meth:`TickGate.release`.
+What the test publishes before the release reaches the twin before the ack (one session, one link,
+wire order), and the twin applies what it received before it steps. While held the twin applies
+nothing (commands, injections, episode requests wait for the release): do not wait on their results
+then.
 """
 
 from __future__ import annotations
@@ -33,41 +36,56 @@ class TickGate:
         self._cond = threading.Condition()
         self._when: Callable[[], bool] | None = None
         self._held: int | None = None
+        self._last = -1
         self._sub = bus.subscribe(OBSERVED, self._on_tick)
 
-    def hold_when(self, predicate: Callable[[], bool], timeout_s: float) -> int:
-        """Stop acking at the first tick at which ``predicate()`` is true; returns that tick's stamp.
+    def hold_when(self, predicate: Callable[[], bool]) -> None:
+        """Arm the gate: it stops acking at the first new tick at which ``predicate()`` is true.
 
-        The predicate runs on the session's receiving thread before the tick is acked, after every
-        message that arrived before the tick (a step event the executor sent before acking the tick
-        before it, say)."""
+        Arm it before what makes the predicate true is set going (a plan published, say). The
+        predicate runs on the session's receiving thread, before that tick is acked and after every
+        message that arrived before it (a step event the executor sent before acking the tick before)."""
         with self._cond:
+            assert self._when is None and self._held is None, "the gate is armed or holds a tick already"
             self._when = predicate
+
+    def wait_held(self, timeout_s: float) -> int:
+        """The stamp of the tick the gate holds, once it does; disarmed and failed after ``timeout_s``."""
+        with self._cond:
             held = self._cond.wait_for(lambda: self._held is not None, timeout_s)
+            predicate, self._when = self._when, None
         assert held, f"no tick within {timeout_s} s at which {predicate} held"
         return self._held
 
     def release(self) -> None:
-        """Ack the held tick and every one after it."""
+        """Ack the held tick and every one after it (nothing to do when none is held)."""
         with self._cond:
             stamp, self._held = self._held, None
-        assert stamp is not None, "the gate holds no tick"
-        self._ack(stamp)
+        if stamp is not None:
+            self._ack(stamp)
 
     def close(self) -> None:
-        self._bus.undeclare(self._sub)
-        self._bus.undeclare(self._acks)
+        """Release any hold and stop acking (safe to call twice): a twin still running would wait for
+        this seat from then on, so close the gate after its twin has stopped."""
+        with self._cond:
+            self._when = None
+        self.release()
+        if self._sub is not None:
+            self._bus.undeclare(self._sub)
+            self._bus.undeclare(self._acks)
+            self._sub = None
 
     def _on_tick(self, observed: ObservedState) -> None:
         stamp = observed.header.stamp_ns
         with self._cond:
             if self._held is not None:
-                return  # the held tick, re-sent while the twin waits
-            if self._when is not None and self._when():
+                return  # the held tick, re-sent while the twin waits for it
+            if stamp != self._last and self._when is not None and self._when():
                 self._held, self._when = stamp, None
                 self._cond.notify_all()
                 return
-        self._ack(stamp)
+            self._last = stamp
+        self._ack(stamp)  # a new tick, or one the twin re-sent that the gate acked already
 
     def _ack(self, stamp: int) -> None:
         self._acks.publish(TickAck(header=self._acks.header(stamp), service=self.name, stamp_ns=stamp))

@@ -141,10 +141,11 @@ class ReptileConfig(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_fi
 
 
 class FineTuneConfig(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_fields=True):
-    """Fine-tuning a pre-trained Detect Model to one action: the seed's 10 gradient steps.
+    """Fine-tuning a pre-trained Detect Model to one action; the defaults are the seed's 10 gradient steps
+    at the inner loop's rate (from the demonstrations; the executions' preset is longer and slower).
 
-    It uses the inner loop's optimizer and rate, which is what Reptile's weights
-    were meta-trained to adapt from. ``batch_size`` 0 means every window each step;
+    It uses the inner loop's optimizer, which is what Reptile's weights were
+    meta-trained to adapt with. ``batch_size`` 0 means every window each step;
     ``balanced`` draws half of each batch from each class (a label's failures are
     a few percent to a third of its executions). ``head_only`` steps the output
     layer alone, the encoder kept as pre-trained.

@@ -22,15 +22,25 @@ class Lockstep:
 
     def __init__(self, services: Iterable[str]) -> None:
         self._acked = dict.fromkeys(services, -1)
+        self._expected = -1
         self._cond = threading.Condition()
 
     @property
     def services(self) -> tuple[str, ...]:
         return tuple(self._acked)
 
+    def expect(self, stamp_ns: int) -> None:
+        """Tick ``stamp_ns`` is about to be published: acks up to it count from now on.
+
+        An ack of a later tick is one left over from before a :meth:`restart` (a service acking a
+        re-sent tick twice, the second after the reset): counted, it would mark the service as having
+        acked the new episode's ticks up to that stamp, and the twin would run on without it."""
+        with self._cond:
+            self._expected = stamp_ns
+
     def ack(self, service: str, stamp_ns: int) -> None:
         with self._cond:
-            if service in self._acked and stamp_ns > self._acked[service]:
+            if service in self._acked and self._acked[service] < stamp_ns <= self._expected:
                 self._acked[service] = stamp_ns
                 self._cond.notify_all()
 
@@ -49,6 +59,7 @@ class Lockstep:
         """A new episode starts its clock at zero again: forget the acks of the old one."""
         with self._cond:
             self._acked = dict.fromkeys(self._acked, -1)
+            self._expected = -1
 
 
 class Pacer:

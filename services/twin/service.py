@@ -138,6 +138,8 @@ class TwinService(Service[TwinConfig]):
         while not stop.is_set():
             self._drain()
             observed = self._delayed_observation()
+            if self.lockstep is not None:
+                self.lockstep.expect(observed.header.stamp_ns)
             self._observed.publish(observed)
             self._publish_world_if_due()
             self._publish_geometry_if_due()

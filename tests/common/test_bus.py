@@ -118,10 +118,10 @@ def test_an_undeclared_subscription_receives_nothing_more_and_the_others_go_on(r
         pub = peer.publisher(OBSERVED)
         wait_for(lambda: pub.publish(observed(0)) or len(done) > 0)
         bus.undeclare(first)
-        received = len(done)
         pub.publish(observed(1))
-        wait_for(lambda: going_on.items and going_on.items[-1].header.seq == 1)
-    assert len(done) == received
+        pub.publish(observed(2))
+        wait_for(lambda: going_on.items and going_on.items[-1].header.seq == 2)
+    assert {m.header.seq for m in done.items} == {0}
 
 
 def test_messages_of_two_topics_arrive_in_the_order_they_were_sent(router, bus):

@@ -207,6 +207,8 @@ def stack(module, recorder) -> Iterator[Stack]:
     finally:
         for proc in procs.values():
             proc.stop()
+        gate.close()
+        traffic.close()
 
 
 def run(s: Stack, plan_id: str, on_carry: Callable[[], None] = lambda: None) -> tuple[int, int]:
@@ -219,11 +221,15 @@ def run(s: Stack, plan_id: str, on_carry: Callable[[], None] = lambda: None) -> 
     seen = len(s.traffic.of(ExpectedState))
     s.traffic.wait(lambda: len(s.traffic.got[ExpectedState]) > seen + 10, "the executor in the new episode")
     marks = len(s.traffic.of(DetectorVerdict)), len(s.traffic.of(ReactionRequest))
+    events, seen = s.traffic.got[StepEvent], len(s.traffic.of(StepEvent))
+    # (read on the session's receiving thread, which fills it; from this run's events on)
+    s.gate.hold_when(lambda: any(e.plan_id == plan_id and e.step_id == "a1.carry" for e in events[seen:]))
     s.bus.publisher(PLAN).publish(msgspec.structs.replace(s.plan, plan_id=plan_id))
-    carry = s.traffic.got[StepEvent]  # (read by the gate on the session's receiving thread, which fills it)
-    s.gate.hold_when(lambda: any(e.plan_id == plan_id and e.step_id == "a1.carry" for e in carry), RUN_S)
-    on_carry()
-    s.gate.release()
+    s.gate.wait_held(RUN_S)
+    try:
+        on_carry()
+    finally:
+        s.gate.release()
     return marks
 
 

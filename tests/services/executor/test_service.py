@@ -232,8 +232,9 @@ def _arm_speed(obs: ObservedState, joints: set[str]) -> float:
 def test_killing_reactivity_holds_the_robot_still_and_its_restart_resumes_the_run(module):
     arm = set(load_robot().arm("right").joints)
     with stack(module, clocked=("executor",)) as s:
+        s.gate.hold_when(lambda: s.traffic.has_started("a0.reach"))
         plan_id = request_plan(s)
-        s.gate.hold_when(lambda: s.traffic.has_started("a0.reach"), RUN_S)
+        s.gate.wait_held(RUN_S)
         s.procs["reactivity"].signal(signal.SIGKILL)
         # The router sees the killed process's link close at once, or at the latest when the transport
         # lease (BusConfig.lease_ms) runs out without keep-alives; sim time is held meanwhile.
@@ -273,8 +274,9 @@ def rtamp(*args: str) -> subprocess.CompletedProcess[str]:
 def test_teleop_error_pauses_the_run_and_rtamp_teleop_resume_continues_it(module, tmp_path):
     library = ("builtin_library=false", f"library=['{_pause_library(tmp_path)}']")
     with stack(module, reactivity=library) as s:
+        s.gate.hold_when(lambda: s.traffic.has_started("a0.reach"))
         plan_id = request_plan(s)
-        s.gate.hold_when(lambda: s.traffic.has_started("a0.reach"), RUN_S)
+        s.gate.wait_held(RUN_S)
         inject(s, SetEStop(pressed=True))
         s.gate.release()
         request = s.traffic.wait(lambda: s.traffic.requests and s.traffic.requests[0], what="a request")

@@ -10,6 +10,7 @@ from services.twin.clock import Lockstep, Pacer
 
 def test_lockstep_waits_until_every_clocked_service_acked_the_tick():
     lock = Lockstep(["executor", "reactivity"])
+    lock.expect(0)
     assert lock.wait(0, 0.01) == ["executor", "reactivity"]
     lock.ack("executor", 0)
     assert lock.wait(0, 0.01) == ["reactivity"]
@@ -21,12 +22,26 @@ def test_lockstep_waits_until_every_clocked_service_acked_the_tick():
 
 def test_lockstep_ignores_old_and_unknown_acks_and_forgets_on_restart():
     lock = Lockstep(["executor"])
+    lock.expect(30)
     lock.ack("executor", 20)
     lock.ack("executor", 10)
     lock.ack("stranger", 30)
     assert lock.missing(20) == [] and lock.missing(30) == ["executor"]
     lock.restart()
     assert lock.missing(0) == ["executor"]
+
+
+def test_an_ack_left_over_from_before_a_restart_does_not_count_for_the_new_episode():
+    lock = Lockstep(["executor", "gate"])
+    lock.expect(5_000)
+    lock.ack("executor", 5_000)
+    lock.restart()
+    lock.ack("gate", 5_000)  # the old episode's last tick, re-sent and acked twice: late
+    lock.expect(0)
+    assert lock.missing(0) == ["executor", "gate"]
+    lock.ack("executor", 0)
+    lock.ack("gate", 0)
+    assert lock.wait(0, 0.01) == []
 
 
 def test_pacer_holds_sim_time_to_the_real_time_factor():
