@@ -160,15 +160,15 @@ class FineTuneConfig(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_f
     threads: Positive = 1
 
 
-def _executions_fine_tune() -> FineTuneConfig:
-    """Fine-tuning from executions: all weights, with the ``quick`` scratch training's counts and rate
-    (300 steps of balanced batches of 32 at 3e-4), so the two differ in their starting weights (and
+def _executions_fine_tune(steps: int = 300) -> FineTuneConfig:
+    """Fine-tuning from executions: all weights, with scratch training's counts and rate (``steps`` of
+    balanced batches of 32 at 3e-4: 300 in ``quick``), so the two differ in their starting weights (and
     Adam's beta1, the inner loop's 0), not in how long or how fast they learn.
 
     Thousands of labelled windows are not the seed's few: 10 steps at the inner rate swung labels from
     one run to the next (pick's F1 1.00, then 0.34), and the output layer alone stayed below the model
     trained from scratch on every label where they differed (README, Measured)."""
-    return FineTuneConfig(steps=300, lr=3e-4, batch_size=32, balanced=True)
+    return FineTuneConfig(steps=steps, lr=3e-4, batch_size=32, balanced=True)
 
 
 def _balanced_scratch() -> SupervisedConfig:
@@ -218,7 +218,7 @@ PRESETS: dict[str, Preset] = {
         action=SupervisedConfig(steps=120, save_every=40),
         reptile=ReptileConfig(iterations=400, save_every=100),
         fine_tune=FineTuneConfig(),
-        fine_tune_executions=FineTuneConfig(steps=120, lr=3e-4, batch_size=32, balanced=True),
+        fine_tune_executions=_executions_fine_tune(steps=120),
         scratch=SupervisedConfig(steps=120, save_every=40, balanced=True),
     ),
     "paper": Preset(

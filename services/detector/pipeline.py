@@ -382,7 +382,7 @@ def _data_info(data: RandomData, demos: DemoData, demos_path: str | Path | None)
             "episodes": len(np.unique(data.episodes)),
             "samples": len(data.features),
             "executions": len(data.executions.label),
-            "by_label": _label_counts(data),
+            "by_label": data.label_counts(),
         },
         "demos": {
             "path": None if demos_path is None else str(demos_path),
@@ -391,14 +391,3 @@ def _data_info(data: RandomData, demos: DemoData, demos_path: str | Path | None)
             "samples": sum(len(t) for t in demos.trajectories),
         },
     }
-
-
-def _label_counts(data: RandomData) -> dict[str, dict[str, int]]:
-    """Per label with executions: how many, how many succeeded, how many failed."""
-    ex, counts = data.executions, {}
-    for i, name in enumerate(data.label_names):
-        mine = ex.label == i
-        if mine.any():
-            total, success = int(mine.sum()), int((mine & ex.success).sum())
-            counts[name] = {"executions": total, "success": success, "failure": total - success}
-    return counts

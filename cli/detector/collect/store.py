@@ -122,6 +122,16 @@ class Dataset:
         """Each dataset directory this holds: its ``path`` and collection ``config``."""
         return self.manifest.get("sources") or [{"path": str(self.path), "config": self.manifest["config"]}]
 
+    def label_counts(self) -> dict[str, dict[str, int]]:
+        """Per label with executions, in label order: how many, how many succeeded, how many failed."""
+        ex, counts = self.executions, {}
+        for i, name in enumerate(self.label_names):
+            mine = ex.label == i
+            if mine.any():
+                total, success = int(mine.sum()), int((mine & ex.success).sum())
+                counts[name] = {"executions": total, "success": success, "failure": total - success}
+        return counts
+
     def episode(self, index: int) -> tuple[np.ndarray, np.ndarray]:
         """Episode ``index``'s (T, F) samples and (T,) labels, in time order."""
         mask = self.episodes == index

@@ -324,9 +324,9 @@ def held_out(
 def _data_summary(data: Dataset, info: dict[str, Any]) -> dict[str, Any]:
     ex = data.executions
     by_label = {
-        label: {"executions": int(mine.sum()), "failures": int((mine & ~ex.success).sum())}
-        for label in labels_of(data)
-        for mine in [ex.label == data.label_names.index(label)]
+        label: {"executions": n["executions"], "failures": n["failure"]}
+        for label, n in data.label_counts().items()
+        if label != IDLE
     }
     test = {
         "path": str(data.path),
