@@ -7,7 +7,7 @@ field instead of a default silently taking its place.
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Any, TypeVar
+from typing import Annotated, Any, TypeVar
 
 import msgspec
 import yaml
@@ -27,6 +27,9 @@ class ServiceConfig(msgspec.Struct, kw_only=True, forbid_unknown_fields=True):
     bus: BusConfig = BusConfig()
     health_period_s: float = msgspec.field(default=1.0)
     log_level: str = "INFO"
+    stop_report_s: Annotated[float, msgspec.Meta(gt=0)] = 3.0
+    """A service still running this long after SIGTERM or Ctrl-C writes every thread's stack to its log,
+    so a stop that hangs (and is then killed by its supervisor) says where it hung."""
 
 
 def parse_override(text: str) -> tuple[list[str], Any]:

@@ -5,12 +5,15 @@ around, ``setup()`` declares publishers and subscribers, ``run(stop)`` blocks
 until asked to stop, ``shutdown()`` releases what setup took. The runtime
 reports ``starting`` until setup returns, then declares the liveliness token
 and reports ``ready``; SIGTERM and Ctrl-C set the stop event, and the session
-is closed on every path so no zenoh thread outlives the process's work.
+is closed on every path so no zenoh thread outlives the process's work. A
+process still alive ``stop_report_s`` after the signal writes every thread's
+stack to its log (:mod:`faulthandler`): a stop that hangs says where.
 """
 
 from __future__ import annotations
 
 import argparse
+import faulthandler
 import logging
 import os
 import signal
@@ -116,10 +119,11 @@ def _parse_args(name: str, argv: Sequence[str] | None) -> argparse.Namespace:
     return parser.parse_args(argv)
 
 
-def _install_signals(stop: threading.Event) -> None:
+def _install_signals(stop: threading.Event, report_after_s: float) -> None:
     def on_signal(signum: int, _frame: object) -> None:
         log.info("received %s, stopping", signal.Signals(signum).name)
         stop.set()
+        faulthandler.dump_traceback_later(report_after_s)
 
     signal.signal(signal.SIGTERM, on_signal)
     signal.signal(signal.SIGINT, on_signal)
@@ -144,7 +148,7 @@ def main_for(service_type: type[Service], argv: Sequence[str] | None = None) -> 
     )
     sys.setswitchinterval(0.001)
     stop = threading.Event()
-    _install_signals(stop)
+    _install_signals(stop, config.stop_report_s)
     try:
         return _serve(service_type, config, stop)
     except RtampError as err:

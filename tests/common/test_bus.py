@@ -170,6 +170,18 @@ def test_a_service_stops_cleanly_on_signal(router, tmp_path, bus, sig):
     proc.stop()
 
 
+def test_a_service_hung_on_stop_writes_where_it_hangs_to_its_log(router, tmp_path, bus):
+    args = ("--router", router, "--set", "stop_report_s=0.5")
+    proc = Proc.module("tests.peers.stuck", *args, log=tmp_path / "stuck.log")
+    try:
+        wait_for(lambda: ("sim", "stuck") in bus.alive() or not proc.alive())
+        proc.signal(signal.SIGTERM)
+        wait_for(lambda: "hold_the_stop" in proc.output(), timeout=5)
+        assert "Timeout (0:00:00.500000)!" in proc.output() and proc.alive()
+    finally:
+        proc.stop(timeout=1)
+
+
 def test_health_is_ready_once_the_service_is_up(router, tmp_path, bus):
     # open loop: a reactive executor is degraded while no reactivity service is alive (its fail-safe)
     proc = Proc.module(
