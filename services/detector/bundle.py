@@ -79,7 +79,7 @@ class Bundle:
     def features(self) -> tuple[str, ...]:
         return self.checkpoints[PRETRAINED_FILE].features
 
-    def tuned_labels(self, source: Source = "demos") -> list[str]:
+    def tuned_labels(self, source: Source) -> list[str]:
         """The labels with a model fine-tuned from ``source`` (the others are judged by ``detect.pt``)."""
         return sorted(self.tuned[source])
 
@@ -91,7 +91,7 @@ class Bundle:
             )
         return self.action, self.checkpoints[ACTION_FILE].labels
 
-    def judge(self, label: str, source: Source = "demos") -> tuple[DetectModel, str]:
+    def judge(self, label: str, source: Source) -> tuple[DetectModel, str]:
         """The model judging ``label`` (the fine-tuned one from ``source``, else the pre-trained one) and
         its version."""
         model = self.tuned[source].get(label)

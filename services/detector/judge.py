@@ -79,7 +79,7 @@ class JudgeConfig(NamedTuple):
     live rate."""
 
     robot: str = "sim"
-    source: Source = "demos"
+    source: Source = "executions"
     live_period_s: float = 0.1
 
 

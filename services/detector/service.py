@@ -60,14 +60,15 @@ class DetectorConfig(ServiceConfig, kw_only=True, forbid_unknown_fields=True):
     """Where the models are, which fine-tuned ones judge, how often live verdicts go out.
 
     ``model_dir``: a directory ``rtamp detector train`` wrote (``services/detector/bundle.py``);
-    ``source``: the per-label models fine-tuned from ``demos`` (the seed's way), from labelled
-    ``executions``, or trained from ``scratch`` (a label without one is judged by the pre-trained model);
+    ``source``: the per-label models fine-tuned from labelled ``executions`` (the default: the only ones
+    that pass eval's targets, README "Measured"), from the ``demos`` (the seed's way), or trained from
+    ``scratch`` (a label without one is judged by the pre-trained model);
     ``live_period_s``: sim time between live verdicts of a running execution; ``model``: the robot whose
     state vector the features are; ``threads``: torch's threads (1: see ``models.configure_cpu``).
     """
 
     model_dir: str = str(MODEL_DIR)
-    source: Source = "demos"
+    source: Source = "executions"
     live_period_s: Annotated[float, msgspec.Meta(gt=0, le=60)] = 0.1
     model: str = "openarm"
     threads: Annotated[int, msgspec.Meta(ge=1, le=64)] = 1

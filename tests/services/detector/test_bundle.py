@@ -45,10 +45,10 @@ def directory(tmp_path, detect_config, action_config):
 def test_each_label_is_judged_by_its_own_model_of_the_source_asked_for(directory):
     bundle = load_bundle(directory, features=FEATURES, labels=tuple(LABELS))
     versions = {name: c.version for name, c in bundle.checkpoints.items()}
-    assert bundle.judge("pick")[1] == versions[model_file("pick")]
+    assert bundle.judge("pick", "demos")[1] == versions[model_file("pick")]
     assert bundle.judge("pick", "executions")[1] == versions[model_file("pick", "executions")]
     assert bundle.judge("place", "scratch")[1] == versions[model_file("place", "scratch")]
-    assert bundle.judge("place") == (bundle.pretrained, versions[PRETRAINED_FILE])
+    assert bundle.judge("place", "demos") == (bundle.pretrained, versions[PRETRAINED_FILE])
     assert bundle.action is not None and not bundle.pretrained.training
 
 

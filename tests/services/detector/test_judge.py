@@ -48,6 +48,8 @@ LABELS = ["move", "pick", "transport", "place"]
 TINY = {"window": 40, "downsample": 2, "d_model": 16, "heads": 4, "feedforward": 16, "layers": 1}
 """A Detect Model small enough to train in a test in seconds (window 0.4 s at 100 Hz)."""
 FEATURES = tuple(features_for("openarm").names)
+SOURCE = JudgeConfig().source
+"""Which fine-tuned models a judge asks the bundle for unless told."""
 
 
 class Run(NamedTuple):
@@ -116,10 +118,11 @@ def tiny_model(seed: int, fit_to: np.ndarray | None = None) -> DetectModel:
 
 
 def save_bundle(path: Path, pretrained: DetectModel, tuned: dict[str, DetectModel] | None = None) -> Bundle:
-    """A model directory (``bundle.py`` layout) holding ``pretrained`` and the ``demos`` fine-tuned ones."""
+    """A model directory (``bundle.py`` layout) holding ``pretrained`` and ``tuned`` as the fine-tuned ones
+    of the source a judge uses by default."""
     for name, model, action in [
         ("detect.pt", pretrained, ""),
-        *((model_file(k), m, k) for k, m in (tuned or {}).items()),
+        *((model_file(k, SOURCE), m, k) for k, m in (tuned or {}).items()),
     ]:
         save_checkpoint(
             path / name,
@@ -199,7 +202,7 @@ def test_one_final_verdict_per_execution_judged_on_the_window_training_cuts(clea
     ]
     windows = end_windows(clean.episode, TINY["window"])
     for verdict, window in zip(verdicts, windows, strict=True):
-        model, version = bundle.judge(verdict.label)
+        model, version = bundle.judge(verdict.label, SOURCE)
         p = probabilities(model, window[None])[0]
         assert verdict.model == version and verdict.available
         assert (verdict.failure, verdict.success) == pytest.approx((p[0], p[1]), abs=1e-6)
@@ -337,7 +340,7 @@ def test_a_drop_in_the_carry_is_judged_on_the_collectors_windows(recorder, bundl
     verdicts = finals(judge_all(Judge(bundle), dropped.stream))
     windows = end_windows(dropped.episode, TINY["window"])
     for verdict, window in zip(verdicts, windows, strict=True):
-        p = probabilities(bundle.judge(verdict.label)[0], window[None])[0]
+        p = probabilities(bundle.judge(verdict.label, SOURCE)[0], window[None])[0]
         assert verdict.failure == pytest.approx(p[0], abs=1e-6)
 
 

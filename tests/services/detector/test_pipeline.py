@@ -90,7 +90,8 @@ def test_fine_tuned_models_differ_from_the_pre_trained_one_and_from_each_other(t
             seen.add(version)
             weights = model.state_dict()
             assert any(not torch.equal(weights[k], base[k]) for k in base)
-    assert bundle.judge("pour")[0] is bundle.pretrained  # no pour in the data: the pre-trained one judges
+    # no pour in the data: the pre-trained one judges
+    assert bundle.judge("pour", "executions")[0] is bundle.pretrained
 
 
 def test_model_json_says_what_made_the_models(trained, inputs):

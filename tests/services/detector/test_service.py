@@ -262,7 +262,7 @@ def test_without_a_model_or_with_a_refused_one_the_service_stays_up_degraded(mod
 def test_with_a_model_the_service_is_ready_and_names_its_version(stack):
     ready = health(stack.bus)
     assert ready.state == "ready" and f"model {stack.version} (" in ready.reason
-    assert "source demos: fine-tuned for none, the other labels by detect.pt" in ready.reason
+    assert "source executions: fine-tuned for none, the other labels by detect.pt" in ready.reason
 
 
 def test_a_clean_run_gets_one_final_verdict_per_execution_and_no_reaction(stack):
