@@ -14,7 +14,8 @@ file                               holds
 =================================  ==================================================================
 
 Only ``detect.pt`` is required: a label without a fine-tuned model is judged by the pre-trained one. A
-directory is one training run, so every checkpoint in it must read the same features.
+directory is one training run, so every checkpoint in it must read the same state vector: the Action
+Model as it is, the Detect Models with their execution's inputs after it (:mod:`.inputs`).
 """
 
 from __future__ import annotations
@@ -27,6 +28,7 @@ from typing import Any, Literal
 
 from services.detector.checkpoint import Checkpoint, load_checkpoint, load_model
 from services.detector.errors import CheckpointError
+from services.detector.inputs import FROM_START, detect_names
 from services.detector.models import ActionModel, DetectModel
 from services.detector.paths import MODEL_DIR
 
@@ -77,7 +79,8 @@ class Bundle:
 
     @property
     def features(self) -> tuple[str, ...]:
-        return self.checkpoints[PRETRAINED_FILE].features
+        """The state vector its models read (the Detect Models more after it: :mod:`.inputs`)."""
+        return self.checkpoints[PRETRAINED_FILE].features[: -len(FROM_START)]
 
     def tuned_labels(self, source: Source) -> list[str]:
         """The labels with a model fine-tuned from ``source`` (the others are judged by ``detect.pt``)."""
@@ -110,23 +113,28 @@ def load_bundle(
     features: tuple[str, ...] | list[str] | None = None,
     labels: tuple[str, ...] | None = None,
 ) -> Bundle:
-    """The models in directory ``path``; ``features`` (names, in order) and the Action Model's ``labels``
-    are checked when given. A missing directory or ``detect.pt``, or a checkpoint that does not fit, is an
-    error naming the file and what differs."""
+    """The models in directory ``path``; the state vector ``features`` (names, in order) and the Action
+    Model's ``labels`` are checked when given. A missing directory or ``detect.pt``, or a checkpoint that
+    does not fit, is an error naming the file and what differs."""
     path = Path(path)
     if not (path / PRETRAINED_FILE).is_file():
         found = "no such directory" if not path.is_dir() else f"no {PRETRAINED_FILE} in it"
         raise CheckpointError(f"{path}: not a detector model directory ({found}; run `rtamp detector train`)")
-    features = None if features is None else tuple(features)
-    pretrained, first = load_model(path / PRETRAINED_FILE, **_expect(features, "detect"))
-    features = first.features
+    detect = None if features is None else detect_names(features)
+    pretrained, first = load_model(path / PRETRAINED_FILE, **_expect(detect, "detect"))
+    if first.features[-len(FROM_START) :] != FROM_START:
+        raise CheckpointError(
+            f"{path / PRETRAINED_FILE} does not read its execution's {', '.join(FROM_START)} after the "
+            "state vector (trained before the Detect Model took them); run `rtamp detector train` again"
+        )
+    detect, features = first.features, first.features[: -len(FROM_START)]
     checkpoints = {PRETRAINED_FILE: first}
     tuned: dict[Source, dict[str, DetectModel]] = {source: {} for source in _PATTERNS}
     for file in sorted(path.glob("*.pt")):
         for source, pattern in _PATTERNS.items():
             match = pattern.fullmatch(file.name)
             if match:
-                model, checkpoint = load_model(file, **_expect(features, "detect"))
+                model, checkpoint = load_model(file, **_expect(detect, "detect"))
                 if checkpoint.action and checkpoint.action != match["label"]:
                     raise CheckpointError(
                         f"{file} judges {checkpoint.action!r}, its name says {match['label']!r}"

@@ -3,8 +3,9 @@ way the service judges them.
 
 An *execution* is consecutive samples of one plan action with one label (the dataset's ``executions``);
 every window of it is cut from its own samples by :mod:`.windows` (padded at the front with its first
-sample), so what training sees at an execution's end is exactly what the service judges there:
-:func:`execution_end_windows`. The arrays:
+sample), each sample with its execution inputs (:mod:`.inputs`), so what training sees at an execution's
+end is exactly what the service judges there: :func:`execution_end_windows`. The Action Model's windows
+are of the state vectors alone. The arrays:
 
 ==============================  ============================================================================
 function                        what it gives
@@ -36,6 +37,7 @@ from typing import Any, NamedTuple, Protocol
 import numpy as np
 
 from services.detector.errors import DatasetError
+from services.detector.inputs import execution_inputs
 from services.detector.labels import IDLE
 from services.detector.models import ActionModel
 from services.detector.reptile import fine_tune_labels
@@ -190,8 +192,9 @@ def action_windows(data: RandomData, window: int, stride: int) -> ActionWindows:
 
 
 def _execution_trajectories(data: RandomData, index: np.ndarray) -> list[np.ndarray]:
-    ex = data.executions
-    return [data.features[ex.start[i] : ex.stop[i]] for i in index]
+    """The Detect Model's inputs over each execution of ``index`` (:func:`~.inputs.execution_inputs`)."""
+    ex, names = data.executions, data.feature_names
+    return [execution_inputs(data.features[ex.start[i] : ex.stop[i]], names) for i in index]
 
 
 def execution_windows(data: RandomData, window: int, stride: int) -> ExecutionWindows:
@@ -226,7 +229,7 @@ def execution_end_windows(
         raise DatasetError("no executions to cut end windows from")
     trajectories = _execution_trajectories(data, index)
     cuts = [(k, stop) for k, t in enumerate(trajectories) for stop in range(len(t), 0, -spacing)[:count]]
-    x = np.empty((len(cuts), window, data.features.shape[1]), dtype=np.float32)
+    x = np.empty((len(cuts), window, trajectories[0].shape[1]), dtype=np.float32)
     for row, (k, stop) in enumerate(cuts):
         x[row] = last_window(trajectories[k][max(0, stop - window) : stop], window)[0]
     owner = index[np.array([k for k, _ in cuts])]
@@ -244,11 +247,18 @@ def _truth(segments: Sequence[_Segment], length: int, names: tuple[str, ...]) ->
 
 
 def demo_examples(
-    model: ActionModel, demos: DemoData, names: tuple[str, ...], window: int, stride: int
+    model: ActionModel,
+    demos: DemoData,
+    names: tuple[str, ...],
+    window: int,
+    stride: int,
+    *,
+    state: Sequence[str],
 ) -> DemoExamples:
-    """The demonstrations segmented by the Action Model (labels ``names``, its outputs); each segment of a
-    label but idle cut into its phase windows, its end phase labelled 1 (the seed fine-tunes on the
-    segmentation's outcome, not on the true segments, which only judge it)."""
+    """The demonstrations (state vectors named ``state``) segmented by the Action Model (labels
+    ``names``, its outputs); each segment of a label but idle taken as an execution and cut into its
+    phase windows, its end phase labelled 1 (the seed fine-tunes on the segmentation's outcome, not on
+    the true segments, which only judge it)."""
     if not demos.trajectories:
         raise DatasetError("no demonstrations to fine-tune from")
     spans: dict[str, list[np.ndarray]] = {}
@@ -256,7 +266,8 @@ def demo_examples(
     for trajectory, segmentation in zip(demos.trajectories, found, strict=True):
         for s in segmentation.segments:
             if names[s.label] != IDLE:
-                spans.setdefault(names[s.label], []).append(trajectory[s.start : s.end])
+                span = execution_inputs(trajectory[s.start : s.end], state)
+                spans.setdefault(names[s.label], []).append(span)
     by_label = {}
     for label, trajectories in sorted(spans.items(), key=lambda kv: names.index(kv[0])):
         x, _, phase = _stack(trajectories, phase_windows, window, stride)

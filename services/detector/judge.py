@@ -19,8 +19,9 @@ that holds the finished action until its verdict comes gets it.
 At its end an execution is judged once (``final``) on its own last ``window`` samples, padded at the
 front with its first (:func:`~.windows.last_window`, the last window
 :func:`~.windows.sliding_windows` cuts, what training and evaluation judge:
-:func:`~.examples.execution_end_windows`); while it runs, every ``live_period_s`` of sim time, on the
-window so far (``final=False``).
+:func:`~.examples.execution_end_windows`), each with its object's displacement since that first sample
+(:func:`~.inputs.execution_inputs`); while it runs, every ``live_period_s`` of sim time, on the window
+so far (``final=False``).
 
 Without a model (``bundle`` None), or for a plan it never saw (no feature context), an execution's end
 still gives a verdict, ``available=False`` with both probabilities 0, so a waiting executor and the RTs
@@ -55,6 +56,7 @@ from services.detector.bundle import Bundle, Source
 from services.detector.config import DETECT_LABELS
 from services.detector.errors import CheckpointError
 from services.detector.features import FeatureContext, Features, context_of, features_for
+from services.detector.inputs import execution_inputs
 from services.detector.labels import IDLE, LabelError, label_map, step_name
 from services.detector.models import DetectModel, probabilities
 from services.detector.windows import last_window
@@ -100,6 +102,8 @@ class _Execution:
     samples: deque[np.ndarray]
     """The last samples, as many as the model's window: all a verdict reads (padding needs the first
     sample only while there are fewer)."""
+    first: np.ndarray | None = None
+    """The execution's first sample: where its object started (:mod:`.inputs`)."""
     last_ns: int = 0
 
     @property
@@ -233,7 +237,9 @@ class Judge:
         ex = self._open
         ex.last_ns = stamp
         if ex.judged:
-            ex.samples.append(self.features.vector(obs, ex.context))
+            sample = self.features.vector(obs, ex.context)
+            ex.first = sample if ex.first is None else ex.first
+            ex.samples.append(sample)
             if stamp >= ex.next_live_ns:
                 ex.next_live_ns = stamp + self._live_ns
                 out.append(self._verdict(ex, final=False))
@@ -295,7 +301,8 @@ class Judge:
                 label=label,
                 available=False,
             )
-        p = probabilities(ex.model, last_window(ex.samples, ex.model.config.window))[0]
+        window = last_window(ex.samples, ex.model.config.window)[0]
+        p = probabilities(ex.model, execution_inputs(window, self.features.names, ex.first)[None])[0]
         return DetectorVerdict(
             header,
             plan_id,

@@ -15,6 +15,9 @@ The stages, in order, each into its file of the model directory (:mod:`.bundle`)
 6. ``model.json``, last: preset, seed, data, model configs, per-file metrics, segmentation accuracy,
    wall time per stage.
 
+The Action Model reads the state vectors; every Detect Model window (2 to 5) each sample's state
+vector and its execution inputs (:mod:`.inputs`), a demonstration's segment taken as an execution.
+
 ``resume`` continues ``action.pt``, ``detect.pt`` and each ``scratch-<label>.pt`` from their checkpoints
 (a finished one is kept as it is); the fine-tunings (seconds) run again and give the same weights. A
 run writes what it trains on to ``run.json`` when it starts, and a resume on other data is refused (the
@@ -64,6 +67,7 @@ from services.detector.examples import (
     execution_windows,
 )
 from services.detector.features import features_for
+from services.detector.inputs import detect_names
 from services.detector.labels import IDLE
 from services.detector.reptile import NOT_AN_END
 from services.detector.training import (
@@ -156,6 +160,11 @@ class _Run:
     clock: _Clock
     files: dict[str, dict[str, Any]] = dataclasses.field(default_factory=dict)
 
+    @property
+    def detect_features(self) -> list[str]:
+        """What the Detect Models read (:mod:`.inputs`): the state vector and its object since the start."""
+        return list(detect_names(self.features))
+
     def continues(self, file: str) -> bool:
         """Whether ``file``'s loop goes on from its checkpoint (resuming, and it is there)."""
         return self.resume and (self.out / file).is_file()
@@ -193,7 +202,7 @@ def _pretrain(
         np.concatenate([windows.label, ends.label]),
         np.concatenate([windows.phase, np.full(len(ends.x), END)]),
         run.seeded(run.preset.reptile),
-        features=run.features,
+        features=run.detect_features,
         ends=np.concatenate([np.full(len(windows.x), NOT_AN_END), ends.success.astype(np.int64)]),
         save_to=run.out / PRETRAINED_FILE,
         resume=run.continues(PRETRAINED_FILE),
@@ -227,7 +236,7 @@ def _scratch(run: _Run, config: DetectModelConfig, examples: Examples) -> None:
             x,
             y,
             run.seeded(run.preset.scratch),
-            features=run.features,
+            features=run.detect_features,
             labels=list(DETECT_LABELS),
             save_to=run.out / file,
             resume=run.continues(file),
@@ -292,7 +301,9 @@ def train_bundle(
     action_config = action_config or ActionModelConfig(
         n_features=len(features), n_labels=len(labels), downsample=preset.downsample
     )
-    detect_config = detect_config or DetectModelConfig(n_features=len(features), downsample=preset.downsample)
+    detect_config = detect_config or DetectModelConfig(
+        n_features=len(detect_names(features)), downsample=preset.downsample
+    )
     if action_config.window != detect_config.window:
         raise DetectorError(
             f"the Action Model takes windows of {action_config.window} samples, "
@@ -311,7 +322,7 @@ def train_bundle(
         ends = execution_end_windows(data, window, count=preset.end_windows, spacing=preset.end_spacing)
         detect = _pretrain(run, execution_windows(data, window, stride), ends, detect_config)
     with run.clock.stage("demos"):
-        found = demo_examples(action.model, demos, tuple(labels), window, stride)
+        found = demo_examples(action.model, demos, tuple(labels), window, stride, state=features)
         _fine_tune(run, "demos", detect, found.by_label)
     with run.clock.stage("executions"):
         examples = _by_label(run, ends)

@@ -25,6 +25,7 @@ from services.detector.config import (
     SupervisedConfig,
 )
 from services.detector.errors import DatasetError
+from services.detector.inputs import detect_names
 from services.detector.pipeline import train_bundle
 from services.planner.hybrid import HybridPlanner
 
@@ -63,7 +64,13 @@ def trained(tmp_path_factory):
             n_features=n_features, n_labels=n_labels, window=WINDOW, downsample=4, hidden=8, fc=(8, 8)
         ),
         detect_config=DetectModelConfig(
-            n_features=n_features, window=WINDOW, downsample=4, d_model=16, heads=4, feedforward=16, layers=1
+            n_features=len(detect_names(data.feature_names)),
+            window=WINDOW,
+            downsample=4,
+            d_model=16,
+            heads=4,
+            feedforward=16,
+            layers=1,
         ),
         demos_path=demos_dir,
     )

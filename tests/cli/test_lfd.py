@@ -21,6 +21,7 @@ from cli.lfd.session import learned_from
 from cli.main import app
 from services.detector.bundle import ACTION_FILE, PRETRAINED_FILE
 from services.detector.config import DETECT_LABELS, ActionModelConfig, DetectModelConfig, SupervisedConfig
+from services.detector.inputs import detect_names, execution_inputs
 from services.detector.labels import label_map
 from services.detector.training import train_supervised
 from services.detector.windows import sliding_windows
@@ -54,14 +55,16 @@ def _windows(demos_dir: Path) -> tuple[np.ndarray, np.ndarray, list[str]]:
 
 def _detect_model(out: Path, x: np.ndarray, features: list[str]) -> str:
     """A one-step Detect Model (a model directory needs one, the segmentation does not use it); its
-    version."""
+    version. Its windows are the demonstrations' with their execution inputs."""
+    inputs = np.stack([execution_inputs(window, features) for window in x[:8]])
+    names = list(detect_names(features))
     config = DetectModelConfig(
-        n_features=len(features), window=40, downsample=2, d_model=16, heads=4, feedforward=16, layers=1
+        n_features=len(names), window=40, downsample=2, d_model=16, heads=4, feedforward=16, layers=1
     )
     steps = SupervisedConfig(steps=1, batch_size=4)
     y = np.arange(8) % 2
     trained = train_supervised(
-        config, x[:8], y, steps, features=features, labels=list(DETECT_LABELS), save_to=out / PRETRAINED_FILE
+        config, inputs, y, steps, features=names, labels=list(DETECT_LABELS), save_to=out / PRETRAINED_FILE
     )
     return trained.checkpoint.version
 

@@ -6,6 +6,7 @@ from __future__ import annotations
 import dataclasses
 import json
 
+import msgspec
 import pytest
 import torch
 
@@ -21,24 +22,33 @@ from services.detector.bundle import (
 from services.detector.checkpoint import Checkpoint, save_checkpoint
 from services.detector.config import DETECT_LABELS
 from services.detector.errors import CheckpointError
+from services.detector.inputs import detect_names
 from services.detector.models import build_model
 from tests.services.detector.synthetic import FEATURES, LABELS
 
+DETECT_FEATURES = detect_names(FEATURES)
 
-def _save(path, config, *, labels=DETECT_LABELS, action="", seed=0):
+
+def _save(path, config, *, features=DETECT_FEATURES, labels=DETECT_LABELS, action="", seed=0):
     torch.manual_seed(seed)
     model = build_model(config)
-    checkpoint = Checkpoint(config, tuple(FEATURES), tuple(labels), model.state_dict(), action=action)
+    checkpoint = Checkpoint(config, tuple(features), tuple(labels), model.state_dict(), action=action)
     return save_checkpoint(path, checkpoint)
 
 
 @pytest.fixture
-def directory(tmp_path, detect_config, action_config):
-    _save(tmp_path / PRETRAINED_FILE, detect_config)
-    _save(tmp_path / model_file("pick"), detect_config, action="pick", seed=1)
-    _save(tmp_path / model_file("pick", "executions"), detect_config, action="pick", seed=2)
-    _save(tmp_path / model_file("place", "scratch"), detect_config, action="place", seed=3)
-    _save(tmp_path / ACTION_FILE, action_config, labels=LABELS)
+def detect(detect_config):
+    """A Detect Model's config for this state vector: it reads its execution's inputs after it."""
+    return msgspec.structs.replace(detect_config, n_features=len(DETECT_FEATURES))
+
+
+@pytest.fixture
+def directory(tmp_path, detect, action_config):
+    _save(tmp_path / PRETRAINED_FILE, detect)
+    _save(tmp_path / model_file("pick"), detect, action="pick", seed=1)
+    _save(tmp_path / model_file("pick", "executions"), detect, action="pick", seed=2)
+    _save(tmp_path / model_file("place", "scratch"), detect, action="place", seed=3)
+    _save(tmp_path / ACTION_FILE, action_config, features=FEATURES, labels=LABELS)
     return tmp_path
 
 
@@ -66,18 +76,28 @@ def test_other_features_are_refused_naming_them(directory):
         load_bundle(directory, features=["g0", *FEATURES[1:]])
 
 
-def test_a_checkpoint_named_for_another_label_is_refused(directory, detect_config):
-    _save(directory / model_file("move"), detect_config, action="place")
+def test_a_checkpoint_named_for_another_label_is_refused(directory, detect):
+    _save(directory / model_file("move"), detect, action="place")
     with pytest.raises(CheckpointError, match=r"detect-move\.pt judges 'place', its name says 'move'"):
         load_bundle(directory)
 
 
-def test_a_checkpoint_reading_other_features_than_the_pre_trained_one_is_refused(directory, detect_config):
-    other = _save(directory / model_file("move"), detect_config, action="move")
-    renamed = dataclasses.replace(other, features=tuple(f"x{i}" for i in range(len(FEATURES))))
+def test_a_checkpoint_reading_other_features_than_the_pre_trained_one_is_refused(directory, detect):
+    other = _save(directory / model_file("move"), detect, action="move")
+    renamed = dataclasses.replace(other, features=tuple(f"x{i}" for i in range(len(DETECT_FEATURES))))
     save_checkpoint(directory / model_file("move"), renamed)
     with pytest.raises(CheckpointError, match=r"detect-move\.pt does not fit: features differ"):
         load_bundle(directory)
+
+
+def test_a_detect_model_without_its_executions_inputs_is_refused_saying_to_train_again(
+    tmp_path, detect_config
+):
+    _save(tmp_path / PRETRAINED_FILE, detect_config, features=FEATURES)
+    with pytest.raises(CheckpointError, match=r"missing \['object_from_start.x', "):
+        load_bundle(tmp_path, features=FEATURES)
+    with pytest.raises(CheckpointError, match=r"object_from_start.log_distance after .* train` again"):
+        load_bundle(tmp_path)
 
 
 def test_the_manifest_holds_every_files_version_and_is_checked_when_read(directory):

@@ -15,6 +15,7 @@ from services.detector.examples import (
     execution_end_windows,
     execution_windows,
 )
+from services.detector.inputs import detect_names, execution_inputs
 from services.detector.training import train_supervised
 from services.detector.windows import END, phase_windows
 from tests.services.detector.conftest import WINDOW
@@ -50,11 +51,16 @@ def test_action_windows_end_at_an_episodes_samples_and_carry_the_label_of_their_
         start, first = start + n, first + (n - 1) // STRIDE + 1
 
 
+def inputs(data, execution: int) -> np.ndarray:
+    """What the Detect Model reads over one execution: its samples and their execution inputs."""
+    return execution_inputs(data.trajectory(execution), data.feature_names)
+
+
 def test_execution_windows_come_from_each_executions_own_samples_with_its_label_and_success(data):
     w = execution_windows(data, WINDOW, STRIDE)
     ex = data.executions
     for i in range(len(ex)):
-        own, phase = phase_windows(data.trajectory(i), WINDOW, STRIDE)
+        own, phase = phase_windows(inputs(data, i), WINDOW, STRIDE)
         mine = w.execution == i
         assert np.array_equal(w.x[mine], own) and np.array_equal(w.phase[mine], phase)
         assert (w.label[mine] == ex.label[i]).all() and (w.success[mine] == ex.success[i]).all()
@@ -77,7 +83,7 @@ def test_several_end_windows_step_back_from_the_judged_one_each_cut_from_its_own
     ends = execution_end_windows(data, WINDOW, count=3, spacing=10)
     for i in range(len(data.executions)):
         mine = np.flatnonzero(ends.execution == i)
-        trajectory = data.trajectory(i)
+        trajectory = inputs(data, i)
         assert len(mine) == 3 and np.array_equal(ends.x[mine[0]], judged.x[i])
         for j, row in enumerate(mine):
             stop = len(trajectory) - 10 * j
@@ -95,9 +101,9 @@ def test_the_end_window_of_an_execution_is_its_last_window_as_the_service_judges
     assert len(end.x) == len(ex) and np.array_equal(end.execution, np.arange(len(ex)))
     assert np.array_equal(end.label, ex.label) and np.array_equal(end.success, ex.success)
     for i in range(len(ex)):
-        assert np.array_equal(end.x[i], phase_windows(data.trajectory(i), WINDOW, STRIDE)[0][-1])
+        assert np.array_equal(end.x[i], phase_windows(inputs(data, i), WINDOW, STRIDE)[0][-1])
     long = execution_end_windows(data, 500, executions=np.array([2]))
-    trajectory = data.trajectory(2)
+    trajectory = inputs(data, 2)
     assert (long.x[0, : 500 - len(trajectory)] == trajectory[0]).all()
     assert np.array_equal(long.x[0, -len(trajectory) :], trajectory)
 
@@ -117,10 +123,10 @@ def test_demonstrations_segmented_by_the_action_model_give_end_phase_examples_pe
     model = train_supervised(
         config, x, y, SupervisedConfig(steps=150, lr=3e-3), features=FEATURES, labels=list(data.label_names)
     ).model
-    found = demo_examples(model, demos, data.label_names, WINDOW, STRIDE)
+    found = demo_examples(model, demos, data.label_names, WINDOW, STRIDE, state=FEATURES)
     assert list(found.by_label) == ACTIONS
     for windows, labels in found.by_label.values():
-        assert windows.shape[1:] == (WINDOW, len(FEATURES)) and 0 < labels.sum() < len(labels)
+        assert windows.shape[1:] == (WINDOW, len(detect_names(FEATURES))) and 0 < labels.sum() < len(labels)
     seg = found.segmentation
     assert seg["accuracy"] > 0.9 and len(seg["per_demo"]) == 2
     assert seg["sequences"][0]["true"] == ["idle", *ACTIONS, "idle"]

@@ -35,6 +35,7 @@ from services.detector.config import DETECT_LABELS, DetectModelConfig
 from services.detector.errors import CheckpointError
 from services.detector.examples import execution_end_windows
 from services.detector.features import features_for
+from services.detector.inputs import detect_names
 from services.detector.judge import Judge, JudgeConfig
 from services.detector.labels import label_map
 from services.detector.models import DetectModel, build_model, probabilities
@@ -48,6 +49,7 @@ LABELS = ["move", "pick", "transport", "place"]
 TINY = {"window": 40, "downsample": 2, "d_model": 16, "heads": 4, "feedforward": 16, "layers": 1}
 """A Detect Model small enough to train in a test in seconds (window 0.4 s at 100 Hz)."""
 FEATURES = tuple(features_for("openarm").names)
+DETECT_FEATURES = detect_names(FEATURES)
 SOURCE = JudgeConfig().source
 """Which fine-tuned models a judge asks the bundle for unless told."""
 
@@ -111,7 +113,7 @@ def stream_of(sim: Sim, plan: Plan, kinematics, fault: tuple[float, InjectionKin
 def tiny_model(seed: int, fit_to: np.ndarray | None = None) -> DetectModel:
     """A fresh tiny Detect Model; its input scaling fitted to windows ``fit_to`` so its outputs vary."""
     torch.manual_seed(seed)
-    model = build_model(DetectModelConfig(n_features=len(FEATURES), **TINY))
+    model = build_model(DetectModelConfig(n_features=len(DETECT_FEATURES), **TINY))
     if fit_to is not None:
         model.normalizer.fit(torch.from_numpy(fit_to))
     return model.eval()
@@ -127,7 +129,7 @@ def save_bundle(path: Path, pretrained: DetectModel, tuned: dict[str, DetectMode
         save_checkpoint(
             path / name,
             Checkpoint(
-                model.config, tuple(FEATURES), DETECT_LABELS, model.state_dict(), step=1, action=action
+                model.config, DETECT_FEATURES, DETECT_LABELS, model.state_dict(), step=1, action=action
             ),
         )
     return load_bundle(path, features=FEATURES)
@@ -153,6 +155,7 @@ class _Data(NamedTuple):
 
     features: np.ndarray
     executions: _Executions
+    feature_names: tuple[str, ...] = FEATURES
 
 
 def end_windows(episode: Episode, window: int) -> np.ndarray:
@@ -346,7 +349,7 @@ def test_a_drop_in_the_carry_is_judged_on_the_collectors_windows(recorder, bundl
 
 def test_a_bundle_for_another_state_vector_is_refused_naming_the_features(tmp_path):
     model = tiny_model(0)
-    renamed = tuple("object.seen" if f == "object.present" else f for f in FEATURES)
+    renamed = tuple("object.seen" if f == "object.present" else f for f in DETECT_FEATURES)
     save_checkpoint(
         tmp_path / "detect.pt", Checkpoint(model.config, renamed, DETECT_LABELS, model.state_dict())
     )

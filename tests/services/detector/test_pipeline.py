@@ -21,6 +21,7 @@ from services.detector.config import (
     SupervisedConfig,
 )
 from services.detector.errors import DatasetError, DetectorError
+from services.detector.inputs import detect_names
 from services.detector.pipeline import RUN_FILE, STAGES, prepare_model_dir, train_bundle
 from tests.services.detector.conftest import WINDOW
 from tests.services.detector.tiny import ACTIONS, FEATURES, write_tiny_dataset, write_tiny_demos
@@ -41,7 +42,13 @@ CONFIGS = {
         n_features=len(FEATURES), n_labels=N_LABELS, window=WINDOW, downsample=2, hidden=16, fc=(16, 8)
     ),
     "detect_config": DetectModelConfig(
-        n_features=len(FEATURES), window=WINDOW, downsample=2, d_model=16, heads=4, feedforward=16, layers=1
+        n_features=len(detect_names(FEATURES)),
+        window=WINDOW,
+        downsample=2,
+        d_model=16,
+        heads=4,
+        feedforward=16,
+        layers=1,
     ),
 }
 

@@ -54,9 +54,19 @@ from common.topics import (
 )
 from services.detector.checkpoint import Checkpoint, save_checkpoint
 from services.detector.config import DETECT_LABELS, DetectModelConfig, SupervisedConfig
+from services.detector.inputs import execution_inputs
 from services.detector.training import train_supervised
 from services.detector.windows import sliding_windows
-from tests.services.detector.test_judge import FEATURES, LABELS, TASK, TINY, drop, new_recorder, tiny_model
+from tests.services.detector.test_judge import (
+    DETECT_FEATURES,
+    FEATURES,
+    LABELS,
+    TASK,
+    TINY,
+    drop,
+    new_recorder,
+    tiny_model,
+)
 from tests.tick_gate import TickGate
 from tests.traffic import Traffic as Watched
 
@@ -130,10 +140,11 @@ def health(bus: Bus, robot: str = "sim") -> Health:
 
 
 def carry_windows(episode: Episode, fired_ns: int | None) -> tuple[np.ndarray, np.ndarray]:
-    """Every window of the carry (its transport execution, cut as training cuts them) with its label:
-    1 before the drop (or without one), 0 once the bottle is out of the hand."""
+    """Every window of the carry (its transport execution with its execution inputs, cut as training cuts
+    them) with its label: 1 before the drop (or without one), 0 once the bottle is out of the hand."""
     (carry,) = [e for e in episode.executions if e.label == "transport"]
-    x, ends = sliding_windows(episode.features[carry.start : carry.stop], TINY["window"], 1)
+    inputs = execution_inputs(episode.features[carry.start : carry.stop], FEATURES)
+    x, ends = sliding_windows(inputs, TINY["window"], 1)
     t = episode.t_ns[carry.start + ends]
     if fired_ns is None:
         return x, np.ones(len(x), dtype=np.int64)
@@ -153,13 +164,13 @@ def train_drop_detector(recorder: Recorder, path: Path) -> str:
         parts.append(carry_windows(episode, round(fired["at_s"] * 1e9)))
     x, y = np.concatenate([p[0] for p in parts]), np.concatenate([p[1] for p in parts])
     assert 0.2 < y.mean() < 0.8, "both classes are there"
-    config = DetectModelConfig(n_features=len(FEATURES), **TINY)
+    config = DetectModelConfig(n_features=len(DETECT_FEATURES), **TINY)
     trained = train_supervised(
         config,
         x,
         y,
         SupervisedConfig(steps=150, batch_size=32, lr=3e-3),
-        features=list(FEATURES),
+        features=list(DETECT_FEATURES),
         labels=list(DETECT_LABELS),
         save_to=path / "detect.pt",
     )
@@ -236,7 +247,7 @@ def run(s: Stack, plan_id: str, on_carry: Callable[[], None] = lambda: None) -> 
 def test_without_a_model_or_with_a_refused_one_the_service_stays_up_degraded(module, tmp_path):
     router, bus, log_dir = module
     refused = tmp_path / "refused"
-    renamed = tuple("object.seen" if f == "object.present" else f for f in FEATURES)
+    renamed = tuple("object.seen" if f == "object.present" else f for f in DETECT_FEATURES)
     model = tiny_model(0)
     save_checkpoint(
         refused / "detect.pt", Checkpoint(model.config, renamed, DETECT_LABELS, model.state_dict())
