@@ -13,6 +13,7 @@ stack to its log (:mod:`faulthandler`): a stop that hangs says where.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import faulthandler
 import logging
 import os
@@ -122,11 +123,21 @@ def _parse_args(name: str, argv: Sequence[str] | None) -> argparse.Namespace:
 def _install_signals(stop: threading.Event, report_after_s: float) -> None:
     def on_signal(signum: int, _frame: object) -> None:
         log.info("received %s, stopping", signal.Signals(signum).name)
+        if not stop.is_set():
+            _report_if_still_alive(report_after_s)
         stop.set()
-        faulthandler.dump_traceback_later(report_after_s)
 
     signal.signal(signal.SIGTERM, on_signal)
     signal.signal(signal.SIGINT, on_signal)
+
+
+def _report_if_still_alive(after_s: float) -> None:
+    """Every thread's stack to stderr (the log) if the process still runs ``after_s`` from now. Armed by
+    the first signal only, so a second cannot put it off past the supervisor's kill; it stays armed
+    through the interpreter's exit, where a hang is reported too. A stderr without a file descriptor
+    (an embedding that replaced it) gets no report."""
+    with contextlib.suppress(ValueError, OSError):
+        faulthandler.dump_traceback_later(after_s)
 
 
 def main_for(service_type: type[Service], argv: Sequence[str] | None = None) -> int:

@@ -26,9 +26,9 @@ import re
 from pathlib import Path
 from typing import Any, Literal
 
-from services.detector.checkpoint import Checkpoint, load_checkpoint, load_model
+from services.detector.checkpoint import Checkpoint, load_checkpoint, load_model, names_differ
 from services.detector.errors import CheckpointError
-from services.detector.inputs import FROM_START, detect_names
+from services.detector.inputs import FROM_START
 from services.detector.models import ActionModel, DetectModel
 from services.detector.paths import MODEL_DIR
 
@@ -120,21 +120,25 @@ def load_bundle(
     if not (path / PRETRAINED_FILE).is_file():
         found = "no such directory" if not path.is_dir() else f"no {PRETRAINED_FILE} in it"
         raise CheckpointError(f"{path}: not a detector model directory ({found}; run `rtamp detector train`)")
-    detect = None if features is None else detect_names(features)
-    pretrained, first = load_model(path / PRETRAINED_FILE, **_expect(detect, "detect"))
+    pretrained, first = load_model(path / PRETRAINED_FILE, kind="detect")
     if first.features[-len(FROM_START) :] != FROM_START:
         raise CheckpointError(
             f"{path / PRETRAINED_FILE} does not read its execution's {', '.join(FROM_START)} after the "
-            "state vector (trained before the Detect Model took them); run `rtamp detector train` again"
+            "state vector (trained before the Detect Model took them); train its models again "
+            f"(`rtamp detector train --force --out {path}` replaces them)"
         )
-    detect, features = first.features, first.features[: -len(FROM_START)]
+    state = first.features[: -len(FROM_START)]
+    if features is not None and state != tuple(features):
+        raise CheckpointError(
+            f"{path / PRETRAINED_FILE} does not fit: " + names_differ("features", state, tuple(features))
+        )
     checkpoints = {PRETRAINED_FILE: first}
     tuned: dict[Source, dict[str, DetectModel]] = {source: {} for source in _PATTERNS}
     for file in sorted(path.glob("*.pt")):
         for source, pattern in _PATTERNS.items():
             match = pattern.fullmatch(file.name)
             if match:
-                model, checkpoint = load_model(file, **_expect(detect, "detect"))
+                model, checkpoint = load_model(file, **_expect(first.features, "detect"))
                 if checkpoint.action and checkpoint.action != match["label"]:
                     raise CheckpointError(
                         f"{file} judges {checkpoint.action!r}, its name says {match['label']!r}"
@@ -143,7 +147,7 @@ def load_bundle(
                 checkpoints[file.name] = checkpoint
     action = None
     if (path / ACTION_FILE).is_file():
-        expect = _expect(features, "action", **({} if labels is None else {"labels": labels}))
+        expect = _expect(state, "action", **({} if labels is None else {"labels": labels}))
         action, checkpoints[ACTION_FILE] = load_model(path / ACTION_FILE, **expect)
     return Bundle(path, pretrained, checkpoints, tuned, action)
 

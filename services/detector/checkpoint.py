@@ -38,6 +38,7 @@ __all__ = [
     "kind_of",
     "load_checkpoint",
     "load_model",
+    "names_differ",
     "restore",
     "save_checkpoint",
 ]
@@ -155,7 +156,7 @@ def _read(path: Path) -> dict[str, Any]:
     return data
 
 
-def _names_differ(what: str, found: tuple[str, ...], expected: tuple[str, ...]) -> str:
+def names_differ(what: str, found: tuple[str, ...], expected: tuple[str, ...]) -> str:
     """A sentence saying how two name lists differ: count, missing, extra, or the first reordering."""
     parts = []
     if len(found) != len(expected):
@@ -216,9 +217,9 @@ def load_checkpoint(
     if kind is not None and found.kind != kind:
         problems.append(f"it holds {a_kind(found.kind)}, expected {a_kind(kind)}")
     if features is not None and found.features != tuple(features):
-        problems.append(_names_differ("features", found.features, tuple(features)))
+        problems.append(names_differ("features", found.features, tuple(features)))
     if labels is not None and found.labels != tuple(labels):
-        problems.append(_names_differ("labels", found.labels, tuple(labels)))
+        problems.append(names_differ("labels", found.labels, tuple(labels)))
     if model is not None and found.model != model:
         problems.append(_config_differs(found.model, model))
     if problems:

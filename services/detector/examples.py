@@ -22,7 +22,7 @@ function                        what it gives
 ==============================  ============================================================================
 
 Windows are float32 and cut ``stride`` samples apart into one preallocated array (the default dataset's
-187k samples at stride 25 are about 7.5k windows, 0.6 GB at 200 x 103): the overlapping windows of
+187k samples at stride 25 are about 7.5k windows, 0.6 GB at 200 x 107): the overlapping windows of
 everything at stride 1 are never made. This module reads a dataset through the attributes it needs
 (:class:`RandomData`, :class:`DemoData`), so the service's package does not import the collector.
 """

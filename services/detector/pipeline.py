@@ -67,7 +67,7 @@ from services.detector.examples import (
     execution_windows,
 )
 from services.detector.features import features_for
-from services.detector.inputs import detect_names
+from services.detector.inputs import FROM_START, detect_names
 from services.detector.labels import IDLE
 from services.detector.reptile import NOT_AN_END
 from services.detector.training import (
@@ -304,6 +304,12 @@ def train_bundle(
     detect_config = detect_config or DetectModelConfig(
         n_features=len(detect_names(features)), downsample=preset.downsample
     )
+    if detect_config.n_features != len(detect_names(features)):
+        raise DetectorError(
+            f"the Detect Model takes {detect_config.n_features} inputs; the data's {len(features)} features "
+            f"and their execution's {len(FROM_START)} (services/detector/inputs.py) are "
+            f"{len(detect_names(features))}"
+        )
     if action_config.window != detect_config.window:
         raise DetectorError(
             f"the Action Model takes windows of {action_config.window} samples, "

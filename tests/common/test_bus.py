@@ -175,6 +175,7 @@ def test_a_service_hung_on_stop_writes_where_it_hangs_to_its_log(router, tmp_pat
     proc = Proc.module("tests.peers.stuck", *args, log=tmp_path / "stuck.log")
     try:
         wait_for(lambda: ("sim", "stuck") in bus.alive() or not proc.alive())
+        assert proc.alive(), proc.output()
         proc.signal(signal.SIGTERM)
         wait_for(lambda: "hold_the_stop" in proc.output(), timeout=5)
         assert "Timeout (0:00:00.500000)!" in proc.output() and proc.alive()

@@ -30,7 +30,7 @@ import numpy as np
 
 from cli.detector.collect.store import Dataset, load_dataset, load_datasets, load_demos
 from services.detector.baseline import CHECKS, Baseline
-from services.detector.bundle import ACTION_FILE, PRETRAINED_FILE, Bundle, model_file, read_bundle_manifest
+from services.detector.bundle import PRETRAINED_FILE, Bundle, model_file, read_bundle_manifest
 from services.detector.config import DETECT_LABELS
 from services.detector.errors import CheckpointError, DatasetError, DetectorError
 from services.detector.examples import EndWindows, execution_end_windows
@@ -202,8 +202,7 @@ def segmentation(bundle: Bundle, demos_dir: Path, stride: int) -> dict[str, Any]
     if not (Path(demos_dir) / "manifest.json").is_file():
         return {"not_measured": f"{demos_dir}: no demonstrations (rtamp detector demos --out {demos_dir})"}
     demos = load_demos(demos_dir)
-    state = bundle.checkpoints[ACTION_FILE].features
-    found = demo_examples(action, demos, labels, action.config.window, stride, state=state)
+    found = demo_examples(action, demos, labels, action.config.window, stride, state=bundle.features)
     return {**found.segmentation, "demos": len(demos.trajectories), "path": str(demos_dir)}
 
 

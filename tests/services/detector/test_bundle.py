@@ -94,10 +94,10 @@ def test_a_detect_model_without_its_executions_inputs_is_refused_saying_to_train
     tmp_path, detect_config
 ):
     _save(tmp_path / PRETRAINED_FILE, detect_config, features=FEATURES)
-    with pytest.raises(CheckpointError, match=r"missing \['object_from_start.x', "):
-        load_bundle(tmp_path, features=FEATURES)
-    with pytest.raises(CheckpointError, match=r"object_from_start.log_distance after .* train` again"):
-        load_bundle(tmp_path)
+    refusal = r"object_from_start.log_distance after the state vector .*`rtamp detector train --force --out "
+    for features in (FEATURES, None):
+        with pytest.raises(CheckpointError, match=refusal):
+            load_bundle(tmp_path, features=features)
 
 
 def test_the_manifest_holds_every_files_version_and_is_checked_when_read(directory):

@@ -9,6 +9,7 @@ import pytest
 from services.detector.errors import DatasetError
 from services.detector.features import LOG_FLOOR, features_for
 from services.detector.inputs import FROM_START, detect_names, execution_inputs
+from services.detector.windows import last_window
 
 STATE = features_for("openarm").names
 PRESENT, X, Y, Z = (STATE.index(f"object.{c}") for c in ("present", "x", "y", "z"))
@@ -40,10 +41,20 @@ def test_a_window_given_its_executions_first_sample_reads_as_the_whole_execution
     assert np.array_equal(execution_inputs(samples[6:], STATE, first=samples[0]), whole[6:])
 
 
+def test_a_short_execution_padded_as_the_service_pads_it_reads_as_training_cuts_it():
+    """Fewer samples than the window: the service pads its samples with the first, then adds the inputs;
+    training adds them over the execution, then pads. The padding's displacement is 0 either way."""
+    samples = pushed([(0.3, -0.2 + 0.02 * k, 0.8) for k in range(5)])
+    service = execution_inputs(last_window(samples, 8)[0], STATE, first=samples[0])
+    training = last_window(execution_inputs(samples, STATE), 8)[0]
+    assert np.array_equal(service, training) and (service[:4, len(STATE) : len(STATE) + 3] == 0).all()
+
+
 def test_where_the_object_is_unseen_at_either_sample_its_displacement_is_0():
     samples = pushed([(0.3, -0.2, 0.8), (0.0, 0.0, 0.0), (0.5, 0.1, 0.8)], seen=[True, False, True])
     inputs = execution_inputs(samples, STATE)
-    assert (inputs[1, len(STATE) :] == 0).all() and inputs[2, -1] != 0
+    assert (inputs[1, len(STATE) :] == 0).all()
+    assert inputs[2, len(STATE) :] == pytest.approx([0.2, 0.3, 0.0, np.log(np.hypot(0.2, 0.3) + LOG_FLOOR)])
     unseen_first = execution_inputs(samples[1:], STATE)
     assert (unseen_first[:, len(STATE) :] == 0).all()
 

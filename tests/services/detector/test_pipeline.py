@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import dataclasses
 
+import msgspec
 import pytest
 import torch
 
@@ -197,3 +198,13 @@ def test_demonstrations_of_other_features_are_refused(inputs, tmp_path):
     other = demos._replace(manifest={**demos.manifest, "features": FEATURES[::-1]})
     with pytest.raises(DatasetError, match="demonstrations' features differ"):
         train_bundle(data, other, tmp_path, TINY, **CONFIGS)
+
+
+def test_a_detect_model_without_room_for_the_execution_inputs_is_refused_before_training(inputs, tmp_path):
+    data, demos = inputs
+    state_only = msgspec.structs.replace(CONFIGS["detect_config"], n_features=len(FEATURES))
+    configs = {**CONFIGS, "detect_config": state_only}
+    refusal = r"takes 6 inputs; .* 6 features and their execution's 4 .* are 10"
+    with pytest.raises(DetectorError, match=refusal):
+        train_bundle(data, demos, tmp_path / "out", TINY, **configs)
+    assert not (tmp_path / "out").exists()
