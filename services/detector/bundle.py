@@ -28,12 +28,13 @@ from typing import Any, Literal
 
 from services.detector.checkpoint import Checkpoint, load_checkpoint, load_model, names_differ
 from services.detector.errors import CheckpointError
-from services.detector.inputs import FROM_START
+from services.detector.inputs import FROM_START, state_names
 from services.detector.models import ActionModel, DetectModel
 from services.detector.paths import MODEL_DIR
 
 __all__ = [
     "ACTION_FILE",
+    "DEFAULT_SOURCE",
     "MANIFEST",
     "MODEL_DIR",
     "PRETRAINED_FILE",
@@ -51,6 +52,9 @@ MANIFEST = "model.json"
 FORMAT = "rtamp-detector-model"
 
 Source = Literal["demos", "executions", "scratch"]
+DEFAULT_SOURCE: Source = "executions"
+"""Which fine-tuned models judge unless told: the executions', the only ones that pass eval's targets
+(README, Measured); the seed's are ``demos``."""
 _NAMES: dict[Source, str] = {
     "demos": "detect-{label}.pt",
     "executions": "detect-{label}-executions.pt",
@@ -75,12 +79,9 @@ class Bundle:
     pretrained: DetectModel
     checkpoints: dict[str, Checkpoint]
     tuned: dict[Source, dict[str, DetectModel]]
+    features: tuple[str, ...]
+    """The state vector its models read (the Detect Models more after it: :mod:`.inputs`)."""
     action: ActionModel | None = None
-
-    @property
-    def features(self) -> tuple[str, ...]:
-        """The state vector its models read (the Detect Models more after it: :mod:`.inputs`)."""
-        return self.checkpoints[PRETRAINED_FILE].features[: -len(FROM_START)]
 
     def tuned_labels(self, source: Source) -> list[str]:
         """The labels with a model fine-tuned from ``source`` (the others are judged by ``detect.pt``)."""
@@ -121,13 +122,13 @@ def load_bundle(
         found = "no such directory" if not path.is_dir() else f"no {PRETRAINED_FILE} in it"
         raise CheckpointError(f"{path}: not a detector model directory ({found}; run `rtamp detector train`)")
     pretrained, first = load_model(path / PRETRAINED_FILE, kind="detect")
-    if first.features[-len(FROM_START) :] != FROM_START:
+    state = state_names(first.features)
+    if state is None:
         raise CheckpointError(
             f"{path / PRETRAINED_FILE} does not read its execution's {', '.join(FROM_START)} after the "
             "state vector (trained before the Detect Model took them); train its models again "
             f"(`rtamp detector train --force --out {path}` replaces them)"
         )
-    state = first.features[: -len(FROM_START)]
     if features is not None and state != tuple(features):
         raise CheckpointError(
             f"{path / PRETRAINED_FILE} does not fit: " + names_differ("features", state, tuple(features))
@@ -149,7 +150,7 @@ def load_bundle(
     if (path / ACTION_FILE).is_file():
         expect = _expect(state, "action", **({} if labels is None else {"labels": labels}))
         action, checkpoints[ACTION_FILE] = load_model(path / ACTION_FILE, **expect)
-    return Bundle(path, pretrained, checkpoints, tuned, action)
+    return Bundle(path, pretrained, checkpoints, tuned, state, action)
 
 
 def write_bundle_manifest(path: str | Path, info: dict[str, Any]) -> Path:

@@ -37,7 +37,7 @@ from typing import Any, NamedTuple, Protocol
 import numpy as np
 
 from services.detector.errors import DatasetError
-from services.detector.inputs import execution_inputs
+from services.detector.inputs import detect_names, execution_inputs
 from services.detector.labels import IDLE
 from services.detector.models import ActionModel
 from services.detector.reptile import fine_tune_labels
@@ -191,18 +191,18 @@ def action_windows(data: RandomData, window: int, stride: int) -> ActionWindows:
     return ActionWindows(x, data.labels[starts[owner] + np.maximum(ends - window // 2, 0)])
 
 
-def _execution_trajectories(data: RandomData, index: np.ndarray) -> list[np.ndarray]:
-    """The Detect Model's inputs over each execution of ``index`` (:func:`~.inputs.execution_inputs`)."""
-    ex, names = data.executions, data.feature_names
-    return [execution_inputs(data.features[ex.start[i] : ex.stop[i]], names) for i in index]
+def _execution_states(data: RandomData, index: np.ndarray) -> list[np.ndarray]:
+    """The state vectors of each execution of ``index`` (views of the dataset's samples)."""
+    ex = data.executions
+    return [data.features[ex.start[i] : ex.stop[i]] for i in index]
 
 
 def execution_windows(data: RandomData, window: int, stride: int) -> ExecutionWindows:
-    """Each execution's :func:`~.windows.phase_windows` of its own samples, with its label and success."""
-    ex = data.executions
-    x, owner, phase = _stack(
-        _execution_trajectories(data, np.arange(len(ex.label))), phase_windows, window, stride
-    )
+    """Each execution's :func:`~.windows.phase_windows` of its own samples with their execution inputs,
+    with its label and success."""
+    ex, names = data.executions, data.feature_names
+    inputs = [execution_inputs(t, names) for t in _execution_states(data, np.arange(len(ex.label)))]
+    x, owner, phase = _stack(inputs, phase_windows, window, stride)
     return ExecutionWindows(x, ex.label[owner].astype(np.int64), phase, ex.success[owner].astype(bool), owner)
 
 
@@ -215,7 +215,9 @@ def execution_end_windows(
     spacing: int = 10,
 ) -> EndWindows:
     """The window the service judges at the end of each execution (of ``executions``, all by default):
-    its own last ``window`` samples, padded at the front with its first (the last sliding window).
+    its own last ``window`` samples, padded at the front with its first (the last sliding window), with
+    their execution inputs from its first sample: the service's own computation
+    (:class:`~.judge.Judge`), which keeps no more of an execution than that.
 
     ``count`` > 1 adds, per execution, the windows ending ``spacing``, 2 ``spacing``, ... samples before
     its end (as long as it is; each cut the same way from the samples up to its end): the training
@@ -227,11 +229,13 @@ def execution_end_windows(
     index = np.arange(len(data.executions.label)) if executions is None else np.asarray(executions)
     if len(index) == 0:
         raise DatasetError("no executions to cut end windows from")
-    trajectories = _execution_trajectories(data, index)
-    cuts = [(k, stop) for k, t in enumerate(trajectories) for stop in range(len(t), 0, -spacing)[:count]]
-    x = np.empty((len(cuts), window, trajectories[0].shape[1]), dtype=np.float32)
+    names = data.feature_names
+    states = _execution_states(data, index)
+    cuts = [(k, stop) for k, t in enumerate(states) for stop in range(len(t), 0, -spacing)[:count]]
+    x = np.empty((len(cuts), window, len(detect_names(names))), dtype=np.float32)
     for row, (k, stop) in enumerate(cuts):
-        x[row] = last_window(trajectories[k][max(0, stop - window) : stop], window)[0]
+        states_window = last_window(states[k][max(0, stop - window) : stop], window)[0]
+        x[row] = execution_inputs(states_window, names, first=states[k][0])
     owner = index[np.array([k for k, _ in cuts])]
     ex = data.executions
     return EndWindows(x, ex.label[owner].astype(np.int64), ex.success[owner].astype(bool), owner)

@@ -20,13 +20,14 @@ execution's samples (:mod:`.examples`), the service on the samples of the execut
 from __future__ import annotations
 
 from collections.abc import Sequence
+from functools import cache
 
 import numpy as np
 
 from services.detector.errors import DatasetError
 from services.detector.features import LOG_FLOOR
 
-__all__ = ["FROM_START", "detect_names", "execution_inputs"]
+__all__ = ["FROM_START", "detect_names", "execution_inputs", "state_names"]
 
 FROM_START = (
     "object_from_start.x",
@@ -41,6 +42,13 @@ _OBJECT = ("object.present", "object.x", "object.y", "object.z")
 def detect_names(state: Sequence[str]) -> tuple[str, ...]:
     """The Detect Model's input names for state vectors named ``state``."""
     return (*state, *FROM_START)
+
+
+def state_names(detect: Sequence[str]) -> tuple[str, ...] | None:
+    """The state vector's names in a Detect Model's ``detect`` input names; None for names without the
+    execution inputs after them (a model trained before them)."""
+    detect = tuple(detect)
+    return detect[: -len(FROM_START)] if detect[-len(FROM_START) :] == FROM_START else None
 
 
 def execution_inputs(
@@ -64,7 +72,10 @@ def execution_inputs(
     return np.concatenate([samples, moved, log_distance[:, None]], axis=1).astype(np.float32)
 
 
+@cache
 def _object_index(state: tuple[str, ...]) -> list[int] | None:
+    """Where the object's presence and position are in ``state`` (once per state vector: the service
+    asks at every verdict)."""
     if not all(name in state for name in _OBJECT):
         return None
     return [state.index(name) for name in _OBJECT]

@@ -52,7 +52,7 @@ from common.messages import (
     PlanUpdate,
     StepEvent,
 )
-from services.detector.bundle import Bundle, Source
+from services.detector.bundle import DEFAULT_SOURCE, Bundle, Source
 from services.detector.config import DETECT_LABELS
 from services.detector.errors import CheckpointError
 from services.detector.features import FeatureContext, Features, context_of, features_for
@@ -81,7 +81,7 @@ class JudgeConfig(NamedTuple):
     live rate."""
 
     robot: str = "sim"
-    source: Source = "executions"
+    source: Source = DEFAULT_SOURCE
     live_period_s: float = 0.1
 
 
@@ -238,7 +238,8 @@ class Judge:
         ex.last_ns = stamp
         if ex.judged:
             sample = self.features.vector(obs, ex.context)
-            ex.first = sample if ex.first is None else ex.first
+            if ex.first is None:
+                ex.first = sample
             ex.samples.append(sample)
             if stamp >= ex.next_live_ns:
                 ex.next_live_ns = stamp + self._live_ns

@@ -301,14 +301,12 @@ def train_bundle(
     action_config = action_config or ActionModelConfig(
         n_features=len(features), n_labels=len(labels), downsample=preset.downsample
     )
-    detect_config = detect_config or DetectModelConfig(
-        n_features=len(detect_names(features)), downsample=preset.downsample
-    )
-    if detect_config.n_features != len(detect_names(features)):
+    inputs = len(detect_names(features))
+    detect_config = detect_config or DetectModelConfig(n_features=inputs, downsample=preset.downsample)
+    if detect_config.n_features != inputs:
         raise DetectorError(
             f"the Detect Model takes {detect_config.n_features} inputs; the data's {len(features)} features "
-            f"and their execution's {len(FROM_START)} (services/detector/inputs.py) are "
-            f"{len(detect_names(features))}"
+            f"and their execution's {len(FROM_START)} (services/detector/inputs.py) are {inputs}"
         )
     if action_config.window != detect_config.window:
         raise DetectorError(

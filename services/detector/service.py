@@ -42,7 +42,7 @@ from common.topics import (
     VERDICT,
     tick_ack_topic,
 )
-from services.detector.bundle import PRETRAINED_FILE, Bundle, Source, load_bundle
+from services.detector.bundle import DEFAULT_SOURCE, PRETRAINED_FILE, Bundle, Source, load_bundle
 from services.detector.errors import CheckpointError
 from services.detector.features import features_for
 from services.detector.judge import Judge, JudgeConfig
@@ -68,7 +68,7 @@ class DetectorConfig(ServiceConfig, kw_only=True, forbid_unknown_fields=True):
     """
 
     model_dir: str = str(MODEL_DIR)
-    source: Source = "executions"
+    source: Source = DEFAULT_SOURCE
     live_period_s: Annotated[float, msgspec.Meta(gt=0, le=60)] = 0.1
     model: str = "openarm"
     threads: Annotated[int, msgspec.Meta(ge=1, le=64)] = 1

@@ -8,7 +8,7 @@ import pytest
 
 from services.detector.errors import DatasetError
 from services.detector.features import LOG_FLOOR, features_for
-from services.detector.inputs import FROM_START, detect_names, execution_inputs
+from services.detector.inputs import FROM_START, detect_names, execution_inputs, state_names
 from services.detector.windows import last_window
 
 STATE = features_for("openarm").names
@@ -32,6 +32,7 @@ def test_each_sample_gets_its_objects_displacement_since_the_first_and_its_log_d
     assert inputs[2, len(STATE) : len(STATE) + 3] == pytest.approx([0.03, 0.04, 0.0], abs=1e-6)
     assert inputs[:, -1] == pytest.approx(np.log([LOG_FLOOR, LOG_FLOOR, 0.05 + LOG_FLOOR]), abs=1e-5)
     assert detect_names(STATE) == (*STATE, *FROM_START)
+    assert state_names(detect_names(STATE)) == STATE and state_names(STATE) is None
 
 
 def test_a_window_given_its_executions_first_sample_reads_as_the_whole_execution_cut():
