@@ -3,8 +3,12 @@ setting put back after each test."""
 
 from __future__ import annotations
 
+import platform
+import re
 import sys
 from collections.abc import Iterator
+from importlib.metadata import PackageNotFoundError, version
+from pathlib import Path
 
 import pytest
 
@@ -36,3 +40,43 @@ def denormals_kept() -> Iterator[None]:
     torch = sys.modules.get("torch")
     if torch is not None:
         torch.set_flush_denormal(False)
+
+
+PHYSICS_AND_PLANNING = ("mujoco", "pin", "coal", "ompl", "unified-planning", "up-fast-downward")
+BUS_AND_LEARNING = ("eclipse-zenoh", "msgspec", "mcap", "foxglove-sdk", "torch", "numpy")
+
+
+def _versions(dists: tuple[str, ...]) -> str:
+    """Installed versions from the distributions' metadata: nothing is imported (torch alone takes
+    seconds)."""
+    found = []
+    for dist in dists:
+        try:
+            found.append(f"{dist} {version(dist)}")
+        except PackageNotFoundError:
+            found.append(f"{dist} absent")
+    return ", ".join(found)
+
+
+def _cpu_model() -> str:
+    """The CPU's model name, which x86 Linux gives in /proc/cpuinfo (ARM's has none)."""
+    try:
+        found = re.search(r"^model name\s*:\s*(.+)$", Path("/proc/cpuinfo").read_text(), re.MULTILINE)
+    except OSError:
+        found = None
+    return found.group(1).strip() if found else "model unknown"
+
+
+@pytest.hookimpl(wrapper=True)
+def pytest_sessionstart(session: pytest.Session) -> Iterator[None]:
+    """Print what the run ran with, after pytest's own header: a chaotic physics outcome can change with
+    any of these libraries and with the CPU. Not a ``pytest_report_header``: the ``-q`` in the project's
+    addopts hides pytest's header, and that hook with it."""
+    yield
+    reporter = session.config.pluginmanager.get_plugin("terminalreporter")
+    if reporter is not None:
+        reporter.write_line(
+            f"ran with python {platform.python_version()} on {platform.machine()} {_cpu_model()}; "
+            f"physics and planning: {_versions(PHYSICS_AND_PLANNING)}"
+        )
+        reporter.write_line(f"bus and learning: {_versions(BUS_AND_LEARNING)}")
