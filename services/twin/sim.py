@@ -10,16 +10,22 @@ planner's collision scene) and what the episode achieved physically.
 Commands and faults are checked completely before anything changes: a refused
 one raises :class:`CommandError` / :class:`InjectionError` and the robot keeps
 doing what it did (holding, if it was holding).
+
+``RTAMP_TWIN_PERTURB=k`` (k > 0) nudges every start by perturbation number k
+(:func:`perturbation_from_env`), a stand-in for another CPU.
 """
 
 from __future__ import annotations
 
+import logging
 import math
+import os
 from collections.abc import Mapping
 
 import mujoco
 import numpy as np
 
+from common.errors import ConfigError
 from common.messages import (
     Fact,
     GripperTarget,
@@ -53,9 +59,33 @@ from services.twin.noise import Noise
 from services.twin.release import PlugRelease
 from services.twin.scenes import Scene, build_scene
 
-__all__ = ["Sim"]
+__all__ = ["PERTURB_ENV", "PERTURB_SIZE", "Sim", "perturbation_from_env"]
 
 DEFAULT_NOISE = Noise()
+PERTURB_ENV = "RTAMP_TWIN_PERTURB"
+PERTURB_SIZE = 1e-6
+"""The most a perturbation changes one coordinate of a start: m for positions, rad for angles."""
+
+log = logging.getLogger(__name__)
+
+
+def perturbation_from_env() -> int:
+    """The perturbation number in :data:`PERTURB_ENV`: 0 (none) when it is unset, empty or 0.
+
+    Granule and contact physics is chaotic: the last bits of a floating-point
+    result, which differ between CPUs, grow into a different trajectory. A
+    test of a physical outcome must hold on any CPU, so CI runs it again from
+    starts moved by :data:`PERTURB_SIZE`, as another CPU would move them.
+    """
+    raw = os.environ.get(PERTURB_ENV, "").strip()
+    if not raw:
+        return 0
+    if not (raw.isascii() and raw.isdigit()):
+        raise ConfigError(
+            f"{PERTURB_ENV}={raw!r} is not a non-negative integer: "
+            "leave it unset, empty or 0 for no perturbation, or set k > 0 for perturbation number k"
+        )
+    return int(raw)
 
 
 class Sim:
@@ -67,6 +97,7 @@ class Sim:
     otherwise the twin only reports it. ``clear_bias_on_touch`` drops an
     object's perception bias as soon as the robot touches it. ``releases``
     holds each plug's release watcher (its force, and when it let go).
+    ``perturbation`` is the number read from :data:`PERTURB_ENV` when it was built.
     """
 
     def __init__(
@@ -84,6 +115,14 @@ class Sim:
         self.freeze_on_estop = freeze_on_estop
         self.clear_bias_on_touch = clear_bias_on_touch
         self.episode = 0
+        self.perturbation = perturbation_from_env()
+        if self.perturbation:
+            log.warning(
+                "%s=%d: every start of this twin is nudged by up to %g m / rad, a stand-in for another CPU",
+                PERTURB_ENV,
+                self.perturbation,
+                PERTURB_SIZE,
+            )
         self._load(build_scene(scene, seed, self.robot))
 
     # -- episode --------------------------------------------------------------------------------
@@ -140,6 +179,8 @@ class Sim:
         mujoco.mj_resetData(self.model, self.data)
         for joint, value in self.robot.home_q.items():
             self.data.joint(joint).qpos = value
+        if self.perturbation:
+            self._perturb(np.random.default_rng((self.perturbation, self.scene.seed)))
         self._steps = 0
         home = [self.robot.home_q[j] for j in self._arm_joints]
         self._arms = Tracker(self._arm_joints, home)
@@ -153,6 +194,16 @@ class Sim:
         mujoco.mj_step(self.model, self.data, round(self.scene.settle_s * 1e9 / self.dt_ns))
         self.data.time = 0.0
         mujoco.mj_forward(self.model, self.data)
+
+    def _perturb(self, rng: np.random.Generator) -> None:
+        """Shift every free body by up to :data:`PERTURB_SIZE` along each axis, turn it as much about each
+        of its axes, and turn each arm joint as much: before the settle, so the whole episode differs."""
+        model, qpos, size = self.model, self.data.qpos, PERTURB_SIZE
+        for joint in np.flatnonzero(model.jnt_type == mujoco.mjtJoint.mjJNT_FREE):
+            adr = model.jnt_qposadr[joint]
+            qpos[adr : adr + 3] += rng.uniform(-size, size, 3)
+            mujoco.mju_quatIntegrate(qpos[adr + 3 : adr + 7], rng.uniform(-size, size, 3), 1.0)
+        qpos[self._arm_qpos] += rng.uniform(-size, size, len(self._arm_qpos))
 
     # -- physics --------------------------------------------------------------------------------
 

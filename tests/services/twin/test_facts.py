@@ -2,15 +2,19 @@
 
 from __future__ import annotations
 
+import pytest
+
 from common.messages import GripperTarget, MoveObject, Pose, SetEStop, Vec3
 from tests.services.twin.scripted import facts, grasp, hand_at, steps
 
 
+@pytest.mark.physics
 def test_objects_start_on_the_table(coaster_sim, pour_sim):
     assert {"on(bottle, table)", "on(coaster, table)"} <= facts(coaster_sim)
     assert {"on(container, table)", "on(target, table)"} <= facts(pour_sim)
 
 
+@pytest.mark.physics
 def test_bound_on_grasp_and_not_after_opening(coaster_sim):
     sim = coaster_sim
     grasp(sim, "bottle", "right")
@@ -24,6 +28,7 @@ def test_bound_on_grasp_and_not_after_opening(coaster_sim):
     assert "on(bottle, table)" in released
 
 
+@pytest.mark.physics
 def test_an_open_hand_around_an_object_does_not_bind_it(coaster_sim):
     sim = coaster_sim
     position, _ = sim.true_pose("bottle")
@@ -32,6 +37,7 @@ def test_an_open_hand_around_an_object_does_not_bind_it(coaster_sim):
     assert not any(f.startswith("bound(") for f in facts(sim))
 
 
+@pytest.mark.physics
 def test_bottle_set_on_the_coaster_is_on_the_coaster(coaster_sim):
     sim = coaster_sim
     coaster, _ = sim.true_pose("coaster")

@@ -26,6 +26,7 @@ def observed(sim, name: str) -> np.ndarray:
     return np.array(msgspec.structs.astuple(sim.observe(H).objects[name].position))
 
 
+@pytest.mark.physics
 def test_move_object_teleports_it_there_at_rest(coaster_sim):
     sim = coaster_sim
     sim.inject(MoveObject("coaster", pose=Pose(position=Vec3(0.40, 0.10, -0.332))))
@@ -41,6 +42,7 @@ def test_move_object_by_a_delta(coaster_sim):
     assert sim.true_pose("coaster")[0] - before == pytest.approx([0.0, 0.05, 0.0])
 
 
+@pytest.mark.physics
 def test_a_sliding_move_reaches_its_target_after_slide_s(coaster_sim):
     sim = coaster_sim
     start = sim.true_pose("coaster")[0]
@@ -52,6 +54,7 @@ def test_a_sliding_move_reaches_its_target_after_slide_s(coaster_sim):
     assert sim.true_pose("coaster")[0] - start == pytest.approx([0.0, 0.10, 0.0], abs=1e-3)
 
 
+@pytest.mark.physics
 def test_a_mocap_fixture_slides_too_and_the_plug_follows(plug_sim):
     sim = plug_sim
     plug = sim.true_pose("plug")[0]
@@ -60,6 +63,7 @@ def test_a_mocap_fixture_slides_too_and_the_plug_follows(plug_sim):
     assert sim.true_pose("plug")[0] - plug == pytest.approx([0.0, 0.03, 0.0], abs=1e-3)
 
 
+@pytest.mark.physics
 def test_in_hand_offset_moves_the_object_relative_to_the_hand(coaster_sim):
     sim = coaster_sim
     grasp(sim, "bottle")
@@ -74,6 +78,7 @@ def test_in_hand_offset_moves_the_object_relative_to_the_hand(coaster_sim):
     assert "bound(bottle, right)" in {str(f) for f in sim.observe(H).facts}
 
 
+@pytest.mark.physics
 def test_an_in_hand_offset_carries_the_cups_granules_with_it(pour_sim):
     sim = pour_sim
     grasp(sim, "container")
@@ -99,17 +104,17 @@ def test_perception_bias_changes_what_is_observed_not_the_world(coaster_sim):
     steps(sim, 0.1)
     obs = sim.observe(H)
     assert sim.true_pose("coaster")[0] == pytest.approx(truth, abs=1e-4), "the coaster did not move"
-    truth = sim.true_pose("coaster")[0]
+    truth, true_quat = sim.true_pose("coaster")
     assert observed(sim, "coaster") - truth == pytest.approx([0.0, 0.04, 0.0], abs=1e-6)
-    assert quat_angle(
-        msgspec.structs.astuple(obs.objects["coaster"].orientation), (1, 0, 0, 0)
-    ) == pytest.approx(0.2)
+    seen_quat = msgspec.structs.astuple(obs.objects["coaster"].orientation)
+    assert quat_angle(seen_quat, true_quat) == pytest.approx(0.2), "turned by the bias from where it is"
     world = {o.name: o for o in sim.world(H).objects}
     assert world["coaster"].pose.position.y == pytest.approx(truth[1] + 0.04), "the planner believes the bias"
     sim.inject(PerceptionBias("coaster", Pose()))
     assert observed(sim, "coaster") == pytest.approx(truth, abs=1e-4)
 
 
+@pytest.mark.physics
 def test_a_bias_lasts_until_the_robot_touches_the_object(coaster_sim):
     sim = coaster_sim
     truth = sim.true_pose("bottle")[0]
@@ -128,6 +133,7 @@ def test_estop_is_reported_in_the_observed_state(coaster_sim):
     assert not sim.observe(H).estop
 
 
+@pytest.mark.physics
 def test_release_force_change_lets_a_small_pull_release_the_plug(plug_sim):
     sim = plug_sim
     body = sim.model.body("plug").id

@@ -9,6 +9,8 @@ from common.messages import MoveObject, Pose, Quat, Vec3
 from services.twin.scenes.coaster import BOTTLE_HALF_HEIGHT_M, COASTER_HALF_THICKNESS_M
 from tests.services.twin.scripted import H, steps
 
+pytestmark = pytest.mark.physics
+
 
 def drop_granules(sim, centre_xy, z: float) -> None:
     """Put every granule at rest on a 5x5 lattice (two layers) above ``centre_xy``, and let them fall."""

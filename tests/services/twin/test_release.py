@@ -25,6 +25,7 @@ def test_release_force_is_drawn_from_the_seed():
     assert all(RELEASE_FORCE_RANGE_N[0] <= f <= RELEASE_FORCE_RANGE_N[1] for f in forces)
 
 
+@pytest.mark.physics
 def test_plug_stays_in_under_gravity_and_a_small_pull(plug_sim):
     sim = plug_sim
     seated = sim.true_pose("plug")[0]
@@ -35,6 +36,7 @@ def test_plug_stays_in_under_gravity_and_a_small_pull(plug_sim):
     assert sim.true_pose("plug")[0] == pytest.approx(seated, abs=5e-4)
 
 
+@pytest.mark.physics
 def test_plug_releases_once_the_pull_exceeds_the_release_force(plug_sim):
     sim = plug_sim
     release = sim.releases["plug"]
@@ -52,6 +54,7 @@ def test_plug_releases_once_the_pull_exceeds_the_release_force(plug_sim):
     assert sim.outcome(H).measures["plug_travel_m"] > 0.01
 
 
+@pytest.mark.physics
 def test_a_push_into_the_socket_or_a_shove_sideways_pulls_no_plug_out(plug_sim):
     sim = plug_sim
     release = sim.releases["plug"]

@@ -204,6 +204,7 @@ def test_world_description_lists_every_object_with_shape_and_pose(coaster_sim):
     assert bottle.pose.position.z == pytest.approx(-0.235, abs=1e-3)
 
 
+@pytest.mark.physics
 @pytest.mark.parametrize("scene", ["pour", "coaster", "plug"])
 def test_the_robot_at_home_touches_nothing_and_objects_stay(sims, scene):
     sim = sims.get(scene) or sims.setdefault(scene, Sim(scene, 0, noise=Noise.off()))

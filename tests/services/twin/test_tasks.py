@@ -7,6 +7,10 @@ segments. Success and failure are the Sim's own outcome, measured physically;
 the symbolic facts are the Sim's observation along the way. A deviation is a
 fault injected after the grasp, with the motion left unchanged: what it breaks
 is what reactivity must later repair.
+
+Granule and contact physics is chaotic, so each assertion is a property every
+trajectory near this one shares with a wide margin (``RTAMP_TWIN_PERTURB``
+reruns them from nudged starts), never one trajectory's exact count.
 """
 
 from __future__ import annotations
@@ -14,10 +18,13 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from common.messages import InjectionKind, MoveObject, ObjectInHandOffset, Pose, SetReleaseForce, Vec3
+from common.messages import InjectionKind, MoveObject, ObjectInHandOffset, Pose, Quat, SetReleaseForce, Vec3
+from common.robot.transforms import quat_from_axis_angle
 from services.twin.scenes.coaster import BOTTLE_HALF_HEIGHT_M, COASTER_HALF_THICKNESS_M
 from services.twin.sim import Sim
 from tests.services.twin.scripted import H, Script, facts, side_grasp, steps
+
+pytestmark = pytest.mark.physics
 
 X, Z = np.array([1.0, 0.0, 0.0]), np.array([0.0, 0.0, 1.0])
 """World axes: the hand approaches and pulls along x; lifts along z."""
@@ -31,9 +38,15 @@ POUR_AT = np.array([0.02, -0.08, 0.12])
 POUR_YAW_DEG = 30.0
 POUR_ROLLS_DEG = np.linspace(-20.0, -130.0, 6)
 ROLL_S = 0.4
-CUP_ASIDE_IN_HAND = ObjectInHandOffset("container", Pose(position=Vec3(0.0, -0.03, 0.0)))
-"""The cup 3 cm to the side in the hand (its y; x is world up in a side grasp): it pours past the opening's
-edge. (3 cm higher still pours in: the granules move with their cup, so the offset spills nothing itself.)"""
+CUP_TURNED_IN_HAND = ObjectInHandOffset(
+    "container", Pose(orientation=Quat(*quat_from_axis_angle([0.0, 1.0, 0.0], np.deg2rad(-40.0))))
+)
+"""The lifted cup turned 40 degrees in the hand about the line between the fingertips (the hand's y), its
+mouth tipped back towards the arm: it stays gripped where it was and its granules with it, but rolled over
+as planned its mouth stays about 2 cm outside the opening's near edge and the granules fall beside the
+payload unit (0 to 6 of 50 land in it over 24 perturbed starts). A cup shifted 3 cm sideways in the hand
+instead ends up pinched by its wall, one fingertip inside ploughing granules out: it spilled anything from
+7 to 23 and touched both fingers only half the time."""
 
 # coaster: carry the bottle above the coaster and let it down; release it just above the coaster.
 CARRY_HEIGHT_M = 0.08
@@ -62,16 +75,16 @@ def pick(script: Script, obj: str, depth_m: float = 0.0) -> np.ndarray:
 
 
 def pour(sim: Sim, deviation: InjectionKind | None = None) -> dict[str, set[str]]:
-    """Pick the cup, pour it over the target (``deviation`` injected once it is held); facts on the way."""
+    """Pick the cup, pour it over the target (``deviation`` injected once it is lifted); facts on the way."""
     script = Script(sim)
     target, _ = sim.true_pose("target")
     seen = {"start": facts(sim)}
     pick(script, "container")
     seen["grasped"] = facts(sim)
-    if deviation is not None:
-        sim.inject(deviation)
     script.move_by(LIFT_M * Z)
     seen["lifted"] = facts(sim)
+    if deviation is not None:
+        sim.inject(deviation)
     spout = target + POUR_AT
     script.move_to(spout, side_grasp(POUR_YAW_DEG), duration_s=1.5)
     for roll in POUR_ROLLS_DEG:
@@ -94,10 +107,10 @@ def test_scripted_pour_fills_the_target(pour_sim):
 
 
 def test_pour_with_the_cup_offset_in_hand_spills(pour_sim):
-    seen = pour(pour_sim, CUP_ASIDE_IN_HAND)
+    seen = pour(pour_sim, CUP_TURNED_IN_HAND)
     outcome = pour_sim.outcome(H, final=True)
-    assert outcome.measures["fraction"] < 0.8, outcome.measures
-    assert outcome.measures["granules_spilled"] >= 10
+    assert outcome.measures["fraction"] < 0.5, outcome.measures
+    assert outcome.measures["granules_spilled"] >= 30, "most granules land outside, not left in the cup"
     assert not outcome.success
     assert "bound(container, right)" in seen["poured"], "still held: the grasp, not the hold, deviated"
 

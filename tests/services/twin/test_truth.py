@@ -43,6 +43,7 @@ def loop(coaster_sim, kinematics, plan) -> Loop:
     return loop
 
 
+@pytest.mark.physics
 def test_a_pick_that_grasps_and_a_carry_that_holds_succeed(loop):
     truth = Truth(loop.sim)
     _run_to(loop, "a0.reach", "started")
@@ -54,6 +55,7 @@ def test_a_pick_that_grasps_and_a_carry_that_holds_succeed(loop):
     assert truth.judge(CARRY, lifted, truth.snapshot()).success
 
 
+@pytest.mark.physics
 def test_a_grasp_missed_because_the_object_moved_away_before_the_close_fails(loop):
     truth = Truth(loop.sim)
     _run_to(loop, "a0.reach", "started")
@@ -66,6 +68,7 @@ def test_a_grasp_missed_because_the_object_moved_away_before_the_close_fails(loo
     assert verdict.reason == "bottle is not between the right fingers"
 
 
+@pytest.mark.physics
 def test_an_object_slipping_out_of_the_hand_in_transport_fails(loop):
     truth = Truth(loop.sim)
     _run_to(loop, "a1.carry", "started")
