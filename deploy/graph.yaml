@@ -23,6 +23,7 @@ processes:
 
   recorder:
     command: $python -m services.recorder --set directory=$run_dir/recordings
+      --set rotate_mb=256 --set rotate_s=3600 --set keep_mb=2000 --set keep_days=7
     subscribes: ["**"]
 
   twin:

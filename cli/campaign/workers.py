@@ -28,10 +28,9 @@ import typer
 from cli.campaign import cpu
 from cli.campaign.plan import Episode
 from cli.campaign.store import Record
-from cli.options import bus_config
+from cli.options import join
 from cli.run import own_stack, run_episode, stack_settings
 from cli.supervise import StackDir, stop
-from common.bus import Bus
 from common.errors import BusError, RtampError
 
 __all__ = ["StackFailed", "run_all"]
@@ -56,6 +55,12 @@ def _tail(text: str, lines: int = 12) -> str:
     return "\n".join(text.strip().splitlines()[-lines:])
 
 
+KEEP_EVERYTHING = ["rotate_mb=0", "rotate_s=0", "keep_mb=0", "keep_days=0"]
+"""A campaign's recordings are its evidence, each named in its results: one file per stack, never
+rotated or deleted by the stack's retention (their size is bounded by the episodes asked for, about 2 MB
+each)."""
+
+
 class _Stack:
     """One worker's stack for one group of episodes, with a bus client on it."""
 
@@ -65,6 +70,7 @@ class _Stack:
         name = f"{mode}-{time.strftime('%Y%m%d-%H%M%S', time.gmtime())}-{starts}.mcap"
         self.recording = str((run_dir / "recordings" / name).resolve())
         settings = stack_settings(episode.loaded, mode=mode, seed=episode.seed, recording=name)
+        settings["recorder"] += KEEP_EVERYTHING
         self._exit = contextlib.ExitStack()
         with _captured() as said:
             left = StackDir(run_dir)
@@ -72,7 +78,7 @@ class _Stack:
                 stop(left)
             try:
                 router = self._exit.enter_context(own_stack(run_dir, robot, settings, quiet=False))
-                self.bus = self._exit.enter_context(Bus(bus_config(router), robot, "campaign"))
+                self.bus = self._exit.enter_context(join(router, robot, "campaign"))
             except (typer.Exit, BusError) as error:
                 self._exit.close()
                 why = str(error) if isinstance(error, BusError) else _tail(said.getvalue())

@@ -2,10 +2,14 @@
 
 from __future__ import annotations
 
-from common.errors import RtampError
+from common.errors import InputError, RtampError
 
-__all__ = ["RecordingError"]
+__all__ = ["NotARecording", "RecordingError"]
 
 
 class RecordingError(RtampError):
     """A recording cannot be written or read; the message names the file and why."""
+
+
+class NotARecording(RecordingError, InputError):
+    """A file handed in as a recording is none: missing, empty, or not MCAP."""

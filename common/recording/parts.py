@@ -3,10 +3,13 @@
 The first part keeps the name the recorder was given, so a tool that waits for
 ``name.mcap`` finds it whether or not rotation is on; later parts put a
 three-digit number before the suffix (four digits from the thousandth on).
+Retention deletes the oldest parts first, so the parts left of a long
+recording may start at any number.
 """
 
 from __future__ import annotations
 
+import re
 from pathlib import Path
 
 __all__ = ["SUFFIX", "part_path", "parts"]
@@ -23,8 +26,12 @@ def part_path(first: Path, index: int) -> Path:
 
 
 def parts(first: Path) -> list[Path]:
-    """Every part of the recording that starts at ``first`` that exists, in order."""
-    found: list[Path] = []
-    while (path := part_path(first, len(found))).is_file():
-        found.append(path)
-    return found
+    """Every part of the recording that starts at ``first`` that still exists, in order."""
+    numbered = re.compile(rf"{re.escape(first.name.removesuffix(SUFFIX))}\.(\d{{3,}}){re.escape(SUFFIX)}")
+    found = {0: first} if first.is_file() else {}
+    if first.parent.is_dir():
+        for path in first.parent.iterdir():
+            match = numbered.fullmatch(path.name)
+            if match and path.is_file() and part_path(first, int(match[1])) == path:
+                found[int(match[1])] = path
+    return [found[index] for index in sorted(found)]

@@ -15,10 +15,11 @@ from typing import NamedTuple
 
 import msgspec
 from mcap.records import Channel, Message, Metadata
+from mcap.writer import MCAP0_MAGIC
 
 from common import codec
 from common.recording.channels import KEY, RECORDING_METADATA, TYPE
-from common.recording.errors import RecordingError
+from common.recording.errors import NotARecording
 from common.recording.records import McapRecords
 
 __all__ = ["Recorded", "Recording"]
@@ -46,8 +47,7 @@ class Recording:
 
     def __init__(self, path: str | Path) -> None:
         self.path = Path(path)
-        if not self.path.is_file():
-            raise RecordingError(f"no recording at {self.path}")
+        _check_is_mcap(self.path)
         self.truncated = False
         self.metadata: dict[str, str] = {}
 
@@ -66,3 +66,16 @@ class Recording:
                     if select is None or select(key):
                         yield Recorded(key, type_name, record.log_time, bytes(record.data))
             self.truncated = records.truncated
+
+
+def _check_is_mcap(path: Path) -> None:
+    """Refuse at once what cannot be a recording (before a replay joins the bus for it). A file cut
+    inside MCAP's magic is a recording killed as it began, read as empty and truncated."""
+    if not path.is_file():
+        raise NotARecording(f"no recording at {path}" + (" (a directory)" if path.is_dir() else ""))
+    with path.open("rb") as f:
+        head = f.read(len(MCAP0_MAGIC))
+    if not head:
+        raise NotARecording(f"{path} is empty: not a recording (a recorder writes MCAP's magic first)")
+    if not MCAP0_MAGIC.startswith(head):
+        raise NotARecording(f"{path} is not an MCAP file (it does not start with MCAP's magic bytes)")

@@ -18,7 +18,7 @@ from mcap.records import McapRecord
 from mcap.stream_reader import StreamReader
 from mcap.writer import MCAP0_MAGIC
 
-from common.recording.errors import RecordingError
+from common.recording.errors import NotARecording
 
 __all__ = ["McapRecords"]
 
@@ -49,7 +49,7 @@ class McapRecords:
         head = self._stream.read(len(MCAP0_MAGIC))
         if head != MCAP0_MAGIC:
             if not MCAP0_MAGIC.startswith(head):
-                raise RecordingError(f"{self._name} is not an MCAP file")
+                raise NotARecording(f"{self._name} is not an MCAP file")
             self.truncated = True  # cut inside the magic itself: an empty recording
             return
         try:

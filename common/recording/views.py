@@ -9,21 +9,26 @@ changes. Every message of a channel stands alone (a scene holds every entity,
 a transform message every frame of its source), so Foxglove, which on a seek
 shows the last message of each channel, loses nothing. :meth:`RobotViews.restart`
 forgets what was shown, so a new file of a rotated recording gets its own
-scenes and health.
+scenes and health. The 3D views are latched (:mod:`.sinks`): the last scene,
+robot and frames are what a live viewer that joins late is sent again, since
+the scenes may not change for as long as it watches.
 """
 
 from __future__ import annotations
 
-import foxglove
 import msgspec
-from foxglove.channels import FrameTransformsChannel, LogChannel, SceneUpdateChannel
+from foxglove.messages import FrameTransforms, Log, SceneUpdate
+from mcap.well_known import MessageEncoding
 
 from common.messages import Health, ObjectDescription, ObservedState, Pose, RobotGeometry, WorldDescription
 from common.recording import foxglove_scene, foxglove_view
 from common.recording.channels import DERIVED, view_topic
+from common.recording.sinks import Outlet, Sinks
 
 __all__ = ["RobotViews"]
 
+_Foxglove = FrameTransforms | Log | SceneUpdate
+"""The SDK's message types the views log, each encoded here once for every sink."""
 _ObjectScene = tuple[tuple[str, ...], tuple[str, ...], dict[str, ObjectDescription]]
 """What the object scene shows: observed object names, end-effector names, described shapes."""
 
@@ -38,13 +43,21 @@ class RobotViews:
     second of log time; 0 derives them from every observed state.
     """
 
-    def __init__(self, context: foxglove.Context, robot: str, rate_hz: float) -> None:
-        meta = {DERIVED: "foxglove"}
-        self._tf = FrameTransformsChannel(view_topic(robot, "tf"), context=context, metadata=meta)
-        self._scene = SceneUpdateChannel(view_topic(robot, "scene"), context=context, metadata=meta)
-        self._robot = SceneUpdateChannel(view_topic(robot, "robot"), context=context, metadata=meta)
-        self._robot_tf = FrameTransformsChannel(view_topic(robot, "robot_tf"), context=context, metadata=meta)
-        self._log = LogChannel(view_topic(robot, "log"), context=context, metadata=meta)
+    def __init__(self, sinks: Sinks, robot: str, rate_hz: float) -> None:
+        def view(name: str, message: type[_Foxglove], latched: bool = True) -> Outlet:
+            return sinks.outlet(
+                view_topic(robot, name),
+                schema=message.get_schema(),
+                message_encoding=MessageEncoding.Protobuf,
+                metadata={DERIVED: "foxglove"},
+                latched=latched,
+            )
+
+        self._tf = view("tf", FrameTransforms)
+        self._scene = view("scene", SceneUpdate)
+        self._robot = view("robot", SceneUpdate)
+        self._robot_tf = view("robot_tf", FrameTransforms)
+        self._log = view("log", Log, latched=False)
         self._period_ns = round(1e9 / rate_hz) if rate_hz > 0 else 0
         self._described: dict[str, ObjectDescription] = {}
         self._fixed: dict[str, Pose] = {}
@@ -81,7 +94,7 @@ class RobotViews:
                 return
         line = foxglove_view.log_line(msg)
         if line is not None:
-            self._log.log(foxglove_view.log_message(line, log_time_ns), log_time=log_time_ns)
+            self._log.log(foxglove_view.log_message(line, log_time_ns).encode(), log_time_ns)
 
     def _health_changed(self, msg: Health) -> bool:
         """Health repeats every second; only a change of state or reason is worth a log line."""
@@ -92,7 +105,7 @@ class RobotViews:
 
     def _show_state(self, state: ObservedState, log_time_ns: int) -> None:
         frames = {**foxglove_view.state_frames(state), **self._fixed}
-        self._tf.log(foxglove_view.transforms_of(frames, log_time_ns), log_time=log_time_ns)
+        self._tf.log(foxglove_view.transforms_of(frames, log_time_ns).encode(), log_time_ns)
         self._observed_names = (tuple(state.objects), tuple(state.end_effectors))
         self._show_scene_if_changed(log_time_ns)
 
@@ -109,12 +122,12 @@ class RobotViews:
         objects, end_effectors = self._observed_names
         shown = {**dict.fromkeys(objects), **self._described}
         update = foxglove_scene.objects_scene(shown, end_effectors, log_time_ns)
-        self._scene.log(update, log_time=log_time_ns)
+        self._scene.log(update.encode(), log_time_ns)
 
     def _show_robot(self, geometry: RobotGeometry, log_time_ns: int) -> None:
         frames = foxglove_scene.body_frames(geometry)
-        self._robot_tf.log(foxglove_view.transforms_of(frames, log_time_ns), log_time=log_time_ns)
+        self._robot_tf.log(foxglove_view.transforms_of(frames, log_time_ns).encode(), log_time_ns)
         shapes = [(b.name, b.geoms) for b in geometry.bodies]
         if shapes != self._shown_robot:
             self._shown_robot = shapes
-            self._robot.log(foxglove_scene.robot_scene(geometry, log_time_ns), log_time=log_time_ns)
+            self._robot.log(foxglove_scene.robot_scene(geometry, log_time_ns).encode(), log_time_ns)

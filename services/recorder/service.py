@@ -5,9 +5,12 @@ sample by the type its encoding names, and logs it as JSON on the channel of
 its key, stamped with the wall time it arrived. Every ``flush_period_s`` it
 closes the current chunk, so a killed recorder loses at most that much, and
 then checks rotation: past ``rotate_mb`` on disk or ``rotate_s`` of age the
-file is finished and the next part opened. On a clean stop it writes the
-summary Foxglove uses to seek. With ``live`` the same channels are also served
-on a Foxglove WebSocket server, from the same Foxglove context.
+file is finished and the next part opened, and retention deletes the oldest
+recordings in its directory beyond ``keep_mb`` or ``keep_days`` (also at
+start). On a clean stop it writes the summary Foxglove uses to seek. With
+``live`` the same channels are also served on a Foxglove WebSocket server, and
+a viewer that subscribes to a 3D view is sent its latest message then, since
+the scenes are only sent when they change.
 """
 
 from __future__ import annotations
@@ -24,10 +27,12 @@ from typing import Annotated
 
 import foxglove
 import msgspec
+from foxglove.websocket import ChannelView, Client, ServerListener
 
 from common.bus import Bus
 from common.config import ServiceConfig
-from common.recording import McapLog, RecordingError
+from common.errors import ConfigError
+from common.recording import McapLog, RecordingError, retention
 from common.recording.writer import DEFAULT_VIEW_RATE_HZ
 from common.runtime import Service, State, software_version
 from common.topics import robot_pattern
@@ -58,7 +63,10 @@ class RecorderConfig(ServiceConfig, kw_only=True, forbid_unknown_fields=True):
 
     ``file`` names the recording; empty means ``<robot>-<UTC date-time>.mcap``
     in ``directory``. A relative ``file`` is taken inside ``directory``.
-    ``rotate_mb`` and ``rotate_s`` of 0 never rotate.
+    ``rotate_mb`` and ``rotate_s`` of 0 never rotate; ``keep_mb`` and
+    ``keep_days`` of 0 keep everything. The stack (``deploy/graph.yaml``) turns
+    both on; off by default, so a recorder given one file writes one file and
+    deletes nothing beside it.
     """
 
     directory: str = msgspec.field(default_factory=default_directory)
@@ -67,14 +75,40 @@ class RecorderConfig(ServiceConfig, kw_only=True, forbid_unknown_fields=True):
     chunk_size: Annotated[int, msgspec.Meta(ge=4096)] = 1 << 20
     rotate_mb: NonNegative = 0.0
     rotate_s: NonNegative = 0.0
+    keep_mb: NonNegative = 0.0
+    keep_days: NonNegative = 0.0
     view_rate_hz: NonNegative = DEFAULT_VIEW_RATE_HZ
     live: bool = False
     live_host: str = "127.0.0.1"
     live_port: Annotated[int, msgspec.Meta(ge=0, le=65535)] = 8765
 
+    def __post_init__(self) -> None:
+        if self.keep_mb > 0 and self.rotate_mb >= self.keep_mb:
+            raise ConfigError(
+                f"RecorderConfig.keep_mb={self.keep_mb:g} must be above rotate_mb={self.rotate_mb:g}: "
+                "the part being written grows to rotate_mb before it may be deleted"
+            )
+
     def path(self) -> Path:
         name = self.file or f"{self.robot}-{time.strftime('%Y%m%d-%H%M%S', time.gmtime())}.mcap"
         return Path(self.directory) / name
+
+
+class _LateViewers(ServerListener):
+    """Sends a live client that subscribes to a 3D view the view's latest message (``McapLog.resend``).
+
+    The SDK calls this on its own thread; an error there is logged, not raised
+    into the SDK, which has nowhere to report it.
+    """
+
+    def __init__(self, resend: Callable[[str], None]) -> None:
+        self._resend = resend
+
+    def on_subscribe(self, client: Client, channel: ChannelView) -> None:
+        try:
+            self._resend(channel.topic)
+        except Exception:  # see the class docstring
+            log.exception("cannot re-send %s to live client %d", channel.topic, client.id)
 
 
 class RecorderService(Service[RecorderConfig]):
@@ -96,22 +130,23 @@ class RecorderService(Service[RecorderConfig]):
             raise RecordingError(
                 f"cannot create the recordings directory {path.parent}: {err.strerror}"
             ) from None
-        context = foxglove.Context()
-        if self.config.live:
-            self._server = self._serve_live(context)
+        live = foxglove.Context() if self.config.live else None
+        if live is not None:
+            self._server = self._serve_live(live)
         try:
             self.mcap = McapLog(
                 path,
                 chunk_size=self.config.chunk_size,
                 metadata=self._metadata(),
                 view_rate_hz=self.config.view_rate_hz,
-                context=context,
+                live=live,
             )
         except RecordingError:
             if self._server is not None:
                 self._server.stop()
             raise
         self._part_opened = time.monotonic()
+        self._guard(self._prune)
         self.bus.subscribe_any(robot_pattern(self.config.robot), self._on_message)
 
     def run(self, stop: threading.Event) -> None:
@@ -135,12 +170,26 @@ class RecorderService(Service[RecorderConfig]):
             self._failed(err)
 
     def _tick(self) -> None:
-        """Flush, then rotate if the part is due; both run on the one thread that calls run()."""
+        """Flush, then rotate and prune if the part is due; all on the one thread that calls run()."""
         self.mcap.flush()
         if self._rotation_due():
             path = self.mcap.rotate()
             self._part_opened = time.monotonic()
             log.info("rotated to %s", path)
+            self._prune()
+
+    def _prune(self) -> None:
+        """Keep the recording's directory within ``keep_mb`` and ``keep_days``; retention logs each file."""
+        cfg = self.config
+        if cfg.keep_mb > 0 or cfg.keep_days > 0:
+            retention.prune(
+                self.mcap.path.parent,
+                current=self.mcap.path,
+                keep_bytes=cfg.keep_mb * 1e6,
+                keep_age_s=cfg.keep_days * 86400,
+                reserve_bytes=cfg.rotate_mb * 1e6,
+                now_s=time.time(),
+            )
 
     def _rotation_due(self) -> bool:
         cfg = self.config
@@ -152,12 +201,20 @@ class RecorderService(Service[RecorderConfig]):
         host, port = self.config.live_host, self.config.live_port
         try:
             server = foxglove.start_server(
-                name=f"rtamp recorder ({self.config.robot})", host=host, port=port, context=context
+                name=f"rtamp recorder ({self.config.robot})",
+                host=host,
+                port=port,
+                context=context,
+                server_listener=_LateViewers(self._resend),
             )
         except Exception as err:  # the SDK's bind errors have no public type
             raise RecordingError(f"cannot serve live on {host}:{port}: {err}") from err
         log.info("serving live on ws://%s:%d", host, server.port)
         return server
+
+    def _resend(self, topic: str) -> None:
+        """Called only once a client subscribes, which needs a channel, which ``self.mcap`` makes first."""
+        self.mcap.resend(topic)
 
     def _guard(self, action: Callable[[], None]) -> None:
         try:

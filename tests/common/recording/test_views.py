@@ -5,6 +5,7 @@ from __future__ import annotations
 from collections import defaultdict
 from pathlib import Path
 
+import foxglove
 import pytest
 from mcap.reader import make_reader
 
@@ -156,3 +157,21 @@ def test_a_new_part_shows_the_robot_and_the_real_shapes_again(tmp_path):
     got = derived(second)
     assert len(got["/sim/robot"]) == 1
     assert size(entities(got["/sim/scene"][0])["bottle"]["cylinders"][0]) == pytest.approx([0.06, 0.06, 0.2])
+
+
+def test_a_resend_goes_to_the_live_context_only_and_only_for_the_3d_views(tmp_path):
+    live = foxglove.Context()
+    watcher = foxglove.open_mcap(tmp_path / "live.mcap", context=live)  # a sink like a live client
+    with McapLog(tmp_path / "file.mcap", view_rate_hz=0, live=live) as log:
+        log.write("rt/sim/twin/world", WORLD, T0)
+        log.write("rt/sim/twin/geometry", geometry(0.0), T0 + 1)
+        log.write("rt/sim/twin/observed", observed(), T0 + 2)
+        for topic in ("/sim/scene", "/sim/robot", "/sim/tf", "/sim/robot_tf", "/sim/log", "/other/scene"):
+            log.resend(topic)
+    watcher.close()
+    file, seen_live = derived(tmp_path / "file.mcap"), derived(tmp_path / "live.mcap")
+    assert {topic: len(m) for topic, m in file.items()} == {
+        "/sim/scene": 2, "/sim/robot": 1, "/sim/tf": 1, "/sim/robot_tf": 1,
+    }  # fmt: skip
+    for topic, messages in file.items():
+        assert seen_live[topic] == [*messages, messages[-1]], f"{topic}: what was recorded, then its latest"

@@ -210,3 +210,12 @@ def test_part_names_keep_the_first_and_number_the_rest():
         "bench.012.mcap",
         "bench.1000.mcap",
     ]
+
+
+def test_parts_lists_what_is_left_once_retention_deleted_the_first_ones(tmp_path):
+    first = tmp_path / "rec.mcap"
+    for name in ("rec.002.mcap", "rec.003.mcap", "rec.0004.mcap", "rec.recovered.mcap", "other.001.mcap"):
+        (tmp_path / name).write_bytes(b"")
+    assert [p.name for p in parts(first)] == ["rec.002.mcap", "rec.003.mcap"]
+    first.write_bytes(b"")
+    assert [p.name for p in parts(first)] == ["rec.mcap", "rec.002.mcap", "rec.003.mcap"]

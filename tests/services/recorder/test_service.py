@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import re
 import signal
 import time
 from collections.abc import Iterator
@@ -16,7 +17,7 @@ from common.bus import Bus
 from common.messages import Header, ObservedState, StepEvent
 from common.procs import Proc, wait_for
 from common.recording import Recording
-from common.recording.parts import parts
+from common.recording.parts import part_path, parts
 from common.topics import OBSERVED, STEP_EVENT, health_topic
 
 FLUSH_PERIOD_S = 1.0
@@ -76,22 +77,27 @@ def test_records_the_robots_traffic_and_finishes_the_file_on_sigterm(bus, record
         assert make_reader(f).get_summary() is not None  # Foxglove seeks with it
 
 
-def test_a_killed_recorder_loses_at_most_about_a_flush_period(bus, recorder, tmp_path):
-    pub = bus.publisher(OBSERVED)
-    sent_at: list[float] = []
-    while len(sent_at) < 250:  # 2.5 s at 100 Hz
-        pub.publish(observed(len(sent_at)))
-        sent_at.append(time.monotonic())
-        time.sleep(0.01)
+def _recorded_seqs(rec: Recording) -> list[int]:
+    return [r.message().header.seq for r in rec.messages() if r.key == OBSERVED.key("sim")]
+
+
+def test_a_killed_recorder_keeps_everything_its_periodic_flush_wrote(bus, recorder, tmp_path):
+    """What a kill can lose is bounded by the flush period (a timing, measured by `rtamp bench bus`); what
+    is observable whatever the load is that the recorder flushes by itself, and that a kill loses none of
+    what it flushed."""
+    pub, path = bus.publisher(OBSERVED), tmp_path / "rec.mcap"
+    for seq in range(100):
+        pub.publish(observed(seq))
+    wait_for(lambda: 99 in _recorded_seqs(Recording(path)), timeout=30, period=0.2)
+    for seq in range(100, 150):
+        pub.publish(observed(seq))
     recorder.signal(signal.SIGKILL)
-    killed_at = time.monotonic()
     recorder.stop()
-    rec = Recording(tmp_path / "rec.mcap")
-    seqs = [r.message().header.seq for r in rec.messages() if r.key == OBSERVED.key("sim")]
-    assert rec.truncated
-    assert seqs == list(range(len(seqs)))
-    lost_s = killed_at - sent_at[seqs[-1]]
-    assert lost_s <= FLUSH_PERIOD_S + 0.3, f"lost the last {lost_s:.2f} s"
+    rec = Recording(path)
+    seqs = _recorded_seqs(rec)
+    assert rec.truncated, "killed: no summary"
+    assert seqs[:100] == list(range(100))
+    assert seqs == list(range(len(seqs))), "what survives is everything up to a point, in order"
 
 
 def test_undecodable_payloads_are_counted_in_health_and_not_recorded(bus, recorder, tmp_path):
@@ -156,3 +162,36 @@ def test_rotation_splits_the_recording_into_complete_parts_losing_nothing(router
         seqs += [r.message().header.seq for r in rec.messages() if r.key == OBSERVED.key("sim")]
         assert (rec.metadata["robot"], rec.metadata["part"]) == ("sim", str(n))
     assert seqs == list(range(200))
+
+
+def test_retention_deletes_the_oldest_parts_keeping_room_for_the_current_one_within_the_bound(
+    router, bus, tmp_path
+):
+    rotate_mb, keep_mb = 0.004, 0.1
+    notes = tmp_path / "notes.txt"
+    notes.write_text("not a recording: never deleted")
+    bounds = ("--set", "flush_period_s=0.25", "--set", f"rotate_mb={rotate_mb}",
+              "--set", f"keep_mb={keep_mb}")  # fmt: skip
+    with running_recorder(router, bus, tmp_path, *bounds) as proc:
+        pub = bus.publisher(OBSERVED)
+        for i in range(300):  # 3 s at 100 Hz, a kilobyte a message: over ten parts
+            pub.publish(observed_state(i))
+            time.sleep(0.01)
+        time.sleep(0.3)
+        assert proc.stop() == 0
+    first = tmp_path / "rec.mcap"
+    deleted = re.findall(r"deleted recording (\S+) \(", proc.output())
+    left = parts(first)
+    assert deleted, proc.output()
+    assert deleted == [str(part_path(first, i)) for i in range(len(deleted))], "the oldest first"
+    assert left == [part_path(first, i) for i in range(len(deleted), len(deleted) + len(left))]
+    on_disk = sum(p.stat().st_size for p in left[:-1])  # all but the part being written at the stop
+    assert on_disk <= (keep_mb - rotate_mb) * 1e6, "room left for the part being written to reach rotate_mb"
+    assert notes.exists()
+
+
+def test_a_size_bound_below_the_part_size_is_refused_naming_both(router, tmp_path):
+    proc = start_recorder(router, tmp_path, "--set", "rotate_mb=100", "--set", "keep_mb=50")
+    code = proc.exit_code(15)
+    assert code == 2
+    assert "keep_mb=50 must be above rotate_mb=100" in proc.log.read_text()
