@@ -38,6 +38,7 @@ import numpy as np
 
 from benchmarks.bus import _beside, _percentile
 from common.messages import (
+    PLANNER_POLICIES,
     Fact,
     Header,
     ObjectInHandOffset,
@@ -54,7 +55,7 @@ from common.robot.transforms import compose
 from services.planner.errors import NotApplicableError, PlannerError
 from services.planner.hybrid import HybridPlanner
 from services.planner.motion import ArmMotion
-from services.planner.policies import POLICY_NAMES, Policies
+from services.planner.policies import Policies
 from services.planner.scene_model import SceneModel
 from services.planner.templates import Grounding
 from services.reactivity.geometry import offset
@@ -292,7 +293,7 @@ def _scene_policies(
     """Each policy's median time (ms) once the grasped object slipped in the hand, beside the full plan."""
     observed, world, trigger = _slipped(sim, plan)
     policies, figures = Policies(planner), {}
-    for name in POLICY_NAMES:
+    for name in PLANNER_POLICIES:
         request = _request(name, plan, trigger)
         try:
             times = [_timed(planner, policies.answer, request, plan, observed, world) for _ in range(reps)]
@@ -317,7 +318,7 @@ def _policies(per_scene: dict[str, dict[str, dict[str, Any]]]) -> dict[str, Any]
             "in_hand monitor's trigger (observed, expected = hand · planned grasp, their offset)"
         ),
     }
-    for name in POLICY_NAMES:
+    for name in PLANNER_POLICIES:
         scenes = {scene: policies[name] for scene, policies in per_scene.items()}
         answered = [f for f in scenes.values() if "median_ms" in f]
         median = statistics.median(f["median_ms"] for f in answered) if answered else None

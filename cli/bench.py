@@ -7,8 +7,8 @@ from typing import Annotated
 
 import msgspec
 import typer
-from rich.console import Console
-from rich.table import Table
+
+from cli.console import Table, out
 
 __all__ = ["register"]
 
@@ -20,9 +20,9 @@ bench_app = typer.Typer(
 @bench_app.command("bus")
 def bus(
     as_json: Annotated[bool, typer.Option("--json", help="print the figures as JSON")] = False,
-    rounds: Annotated[int, typer.Option(help="latency round trips")] = 2000,
-    flood: Annotated[int, typer.Option(help="messages for the throughput test")] = 50000,
-    recorded: Annotated[int, typer.Option(help="messages for the recorder test")] = 40000,
+    rounds: Annotated[int, typer.Option(min=1, help="latency round trips")] = 2000,
+    flood: Annotated[int, typer.Option(min=1, help="messages for the throughput test")] = 50000,
+    recorded: Annotated[int, typer.Option(min=1, help="messages for the recorder test")] = 40000,
 ) -> None:
     """Typed bus vs raw zenoh: latency, throughput, recorder rate, codec cost."""
     from benchmarks.bus import run
@@ -33,8 +33,8 @@ def bus(
 @bench_app.command("twin")
 def twin(
     as_json: Annotated[bool, typer.Option("--json", help="print the figures as JSON")] = False,
-    sim_s: Annotated[float, typer.Option(help="sim seconds per scene and loop")] = 2.0,
-    jitter_samples: Annotated[int, typer.Option(help="observed states for the jitter figure")] = 1000,
+    sim_s: Annotated[float, typer.Option(min=0.01, help="sim seconds per scene and loop")] = 2.0,
+    jitter_samples: Annotated[int, typer.Option(min=1, help="observed states for the jitter figure")] = 1000,
 ) -> None:
     """Real-time factor per scene against the bare mj_step loop; observed-state publish jitter."""
     from benchmarks.twin import run
@@ -46,18 +46,18 @@ def twin(
 def reactivity(
     as_json: Annotated[bool, typer.Option("--json", help="print the figures as JSON")] = False,
     samples: Annotated[
-        int, typer.Option(help="observed states per size (a third of it at 1000 monitors)")
+        int, typer.Option(min=1, help="observed states per size (a third of it at 1000 monitors)")
     ] = 1500,
     sizes: Annotated[str, typer.Option(help="active monitor counts, comma-separated")] = "10,100,1000",
     e2e_samples: Annotated[
-        int, typer.Option(help="observed states for the end-to-end run (a fifth deviate)")
+        int, typer.Option(min=1, help="observed states for the end-to-end run (a fifth deviate)")
     ] = 500,
-    rate_hz: Annotated[float, typer.Option(help="end-to-end publishing rate (wall)")] = 100.0,
+    rate_hz: Annotated[float, typer.Option(min=1.0, help="end-to-end publishing rate (wall)")] = 100.0,
 ) -> None:
     """Monitor processing per sample against a py_trees tree of the same checks; bus end to end."""
     from benchmarks.reactivity import run
 
-    counts = tuple(int(n) for n in sizes.split(","))
+    counts = _numbers(sizes, int, "--sizes")
     figures = run(samples_per_size=samples, sizes=counts, e2e_samples=e2e_samples, rate_hz=rate_hz)
     _show(figures, as_json, "rtamp bench reactivity")
 
@@ -65,10 +65,10 @@ def reactivity(
 @bench_app.command("planner")
 def planner(
     as_json: Annotated[bool, typer.Option("--json", help="print the figures as JSON")] = False,
-    reps: Annotated[int, typer.Option(help="full plans and policy answers per scene (median)")] = 5,
-    ik_samples: Annotated[int, typer.Option(help="random reachable IK targets per arm")] = 200,
-    checks: Annotated[int, typer.Option(help="collision checks per scene and configuration set")] = 2000,
-    transits: Annotated[int, typer.Option(help="OMPL transits per scene")] = 10,
+    reps: Annotated[int, typer.Option(min=1, help="full plans and policy answers per scene (median)")] = 5,
+    ik_samples: Annotated[int, typer.Option(min=1, help="random reachable IK targets per arm")] = 200,
+    checks: Annotated[int, typer.Option(min=1, help="collision checks per scene and set of poses")] = 2000,
+    transits: Annotated[int, typer.Option(min=1, help="OMPL transits per scene")] = 10,
 ) -> None:
     """Full plan per scene (symbolic vs geometric), IK, collision checks, OMPL vs overhead, policies."""
     from benchmarks.planner import run, table_rows
@@ -80,15 +80,41 @@ def planner(
 @bench_app.command("executor")
 def executor(
     as_json: Annotated[bool, typer.Option("--json", help="print the figures as JSON")] = False,
-    samples: Annotated[int, typer.Option(help="observed states per rate for the rate and jitter")] = 1000,
-    updates: Annotated[int, typer.Option(help="plan updates per rate for the update latency")] = 100,
+    samples: Annotated[int, typer.Option(min=1, help="observed states per rate (rate, jitter)")] = 1000,
+    updates: Annotated[int, typer.Option(min=1, help="plan updates per rate for the update latency")] = 100,
     rates: Annotated[str, typer.Option(help="observe rates in Hz, comma-separated")] = "100,500",
 ) -> None:
     """Expected-state rate and jitter per observe rate; plan update to first setpoint against a round trip."""
     from benchmarks.executor import run
 
-    hz = tuple(float(r) for r in rates.split(","))
+    hz = _numbers(rates, float, "--rates")
     _show(run(samples=samples, updates=updates, rates=hz), as_json, "rtamp bench executor")
+
+
+@bench_app.command("up")
+def up(
+    as_json: Annotated[bool, typer.Option("--json", help="print the figures as JSON")] = False,
+    starts: Annotated[int, typer.Option(min=1, help="warm starts (and as many of the baseline)")] = 5,
+    cold_starts: Annotated[int, typer.Option(min=0, help="starts after emptying the page cache")] = 2,
+    busy: Annotated[int, typer.Option(min=0, help="busy CPU loops running meanwhile (load)")] = 0,
+) -> None:
+    """Whole stack to ready, warm and cold, per service; beside a stack of do-nothing services."""
+    from benchmarks.up import run
+
+    _show(run(starts=starts, cold_starts=cold_starts, busy=busy), as_json, "rtamp bench up")
+
+
+def _numbers(text: str, kind: type[int] | type[float], option: str) -> tuple:
+    """``10,100,1000`` as positive numbers of ``kind``; anything else is refused naming the option."""
+    try:
+        values = tuple(kind(item) for item in text.split(","))
+    except ValueError:
+        values = ()
+    if not values or min(values) <= 0:
+        raise typer.BadParameter(
+            f"{text!r} is not a comma-separated list of positive numbers", param_hint=option
+        )
+    return values
 
 
 def _show(figures: dict, as_json: bool, title: str) -> None:
@@ -99,7 +125,7 @@ def _show(figures: dict, as_json: bool, title: str) -> None:
     for group, values in figures.items():
         for name, value in values.items():
             table.add_row(group, name, f"{value:,.3f}" if isinstance(value, float) else str(value))
-    Console().print(table)
+    out.print(table)
 
 
 def register(app: typer.Typer) -> None:

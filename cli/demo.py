@@ -13,15 +13,14 @@ from pathlib import Path
 from typing import Annotated
 
 import typer
-from rich.console import Console
 
 from cli import recording, stack, watchdog
+from cli.console import fail, out
 from cli.graph import DEFAULT_GRAPH
 from common.procs import free_port
 
 __all__ = ["register"]
 
-out = Console()
 
 
 def newest_recording(run_dir: Path) -> Path | None:
@@ -47,7 +46,7 @@ def demo(
     """Bring the stack up, record a few seconds, show status and the MCAP, bring it down."""
     router = router or f"tcp/127.0.0.1:{free_port()}"
     out.rule("rtamp up")
-    stack.up(router=router, robot=robot, run_dir=run_dir, graph=DEFAULT_GRAPH, swap=[], timeout=30.0)
+    stack.up(router=router, robot=robot, run_dir=run_dir, graph=DEFAULT_GRAPH, swap=[], scene=None)
     with watchdog.watched(run_dir, lambda: _down(run_dir)):  # down even should this be killed
         out.print(f"recording for {seconds:g} s ...")
         time.sleep(seconds)
@@ -55,8 +54,7 @@ def demo(
         stack.status(as_json=False, run_dir=run_dir)
     path = newest_recording(run_dir)
     if path is None:
-        out.print(f"[red]no recording was written in {run_dir / 'recordings'}[/red]")
-        raise typer.Exit(1)
+        raise fail(f"no recording was written in {run_dir / 'recordings'}")
     out.rule("the recording")
     recording.info(path)
     out.print(f"\nMCAP: {path.resolve()}  (open it in Foxglove, or `rtamp replay {path}`)")

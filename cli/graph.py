@@ -22,6 +22,7 @@ import yaml
 
 from common.errors import ConfigError, KeyError_
 from common.topics import TOPICS, Topic, check_segment, health_topic, tick_ack_topic
+from common.yamlfile import read_text
 
 __all__ = [
     "ALL",
@@ -111,11 +112,15 @@ def load(path: str | Path = DEFAULT_GRAPH) -> Graph:
     """Read and validate a graph file; errors name the file, the entry and the field."""
     path = Path(path)
     try:
-        data = yaml.safe_load(path.read_text())
+        data = yaml.safe_load(read_text(path))
     except OSError as err:
         raise ConfigError(f"cannot read graph {path}: {err.strerror}") from None
+    except ValueError as err:
+        raise ConfigError(f"{path}: {err}") from None
     except yaml.YAMLError as err:
         raise ConfigError(f"{path}: not valid YAML: {err}") from None
+    if data is None:
+        raise ConfigError(f"{path} is empty: a process graph has `processes:` (see {DEFAULT_GRAPH})")
     try:
         top = msgspec.convert(data, _Sections)
     except msgspec.ValidationError as err:
@@ -232,6 +237,22 @@ def swapped(graph: Graph, swaps: Mapping[str, str]) -> Graph:
         name: msgspec.structs.replace(node, command=swaps[name]) if name in swaps else node
         for name, node in graph.processes.items()
     }
+    return msgspec.structs.replace(graph, processes=processes)
+
+
+def configured(graph: Graph, settings: Mapping[str, list[str]]) -> Graph:
+    """The graph with ``--set FIELD=VALUE`` overrides appended to some processes' commands (how a run
+    sets a process up: the twin's scene, the executor's mode)."""
+    unknown = sorted(set(settings) - set(graph.processes))
+    if unknown:
+        raise ConfigError(
+            f"cannot set up {', '.join(unknown)}: the graph's processes are {', '.join(graph.processes)}"
+        )
+    processes = dict(graph.processes)
+    for name, sets in settings.items():
+        args = " ".join(f"--set {shlex.quote(s)}".replace("$", "$$") for s in sets)
+        node = processes[name]
+        processes[name] = msgspec.structs.replace(node, command=f"{node.command} {args}")
     return msgspec.structs.replace(graph, processes=processes)
 
 

@@ -26,6 +26,7 @@ import numpy as np
 from common.errors import RtampError
 from common.messages import (
     PLAN_ENDS,
+    PLANNER_POLICIES,
     CommandResult,
     ExpectedState,
     GripperCommand,
@@ -50,7 +51,7 @@ from common.plans import spliced
 from services.executor.runner import Runner
 from services.planner.errors import NotApplicableError, PlannerError
 from services.planner.hybrid import HybridPlanner
-from services.planner.policies import POLICY_NAMES, Policies
+from services.planner.policies import Policies
 from services.planner.service import failure_of
 from services.reactivity.engine import Engine
 from services.twin.sim import Sim
@@ -263,7 +264,7 @@ class Loop:
     def _from_engine(self, msg: msgspec.Struct) -> None:
         if isinstance(msg, (ReactionRequest, ReactionEvent)):
             self._fifo.append(("runner", msg))
-        if isinstance(msg, ReactionRequest) and msg.policy in POLICY_NAMES and self.policies is not None:
+        if isinstance(msg, ReactionRequest) and msg.policy in PLANNER_POLICIES and self.policies is not None:
             self._react(msg)
 
     # -- the planner ------------------------------------------------------------------------------

@@ -9,22 +9,26 @@ from __future__ import annotations
 import re
 import sys
 import threading
+import time
 import uuid
 from typing import Annotated
 
 import typer
 from rich.console import Console
-from rich.table import Table
 
-from cli.options import DEFAULT_ROUTER, Robot, Router, bus_config
+from cli.console import Table
+from cli.options import DEFAULT_ROUTER, Robot, Router, join
 from common import codec
 from common.bus import Bus
-from common.messages import Fact, Plan, PlanFailure, PlanRequest, Step
-from common.topics import PLAN, PLAN_FAILURE, PLAN_REQUEST
+from common.messages import Fact, Health, Plan, PlanFailure, PlanRequest, Step
+from common.topics import PLAN, PLAN_FAILURE, PLAN_REQUEST, health_topic
 
 __all__ = ["parse_fact", "register", "request_plan"]
 
 NO_ANSWER = 3
+READY_WAIT_S = 5.0
+"""Longest wait for the planner to be ready before the request goes out (the twin's world comes every
+second)."""
 
 _FACT = re.compile(r"^\s*(?:(not)\s+)?([A-Za-z_][\w-]*)\s*(?:\(([^()]*)\))?\s*$")
 _EXAMPLE = "write predicate(arg, ...), such as on(bottle, coaster) or 'not on(bottle, table)'"
@@ -40,6 +44,18 @@ def parse_fact(text: str) -> Fact:
     if not all(args):
         raise typer.BadParameter(f"{text!r} has an empty argument; {_EXAMPLE}", param_hint="GOAL")
     return Fact(predicate, args, value=negated is None)
+
+
+def wait_planner_ready(bus: Bus, timeout: float) -> None:
+    """Wait, up to ``timeout``, until the planner's health says ready: a stack that has just come up has
+    a planner that has not heard the twin's world yet, and would refuse the request for that alone. A
+    planner still not ready then is asked anyway: its answer says why it cannot plan."""
+    deadline = time.monotonic() + timeout
+    key = health_topic("planner").key(bus.robot)
+    while time.monotonic() < deadline:
+        if any(isinstance(h, Health) and h.state == "ready" for _, h in bus.query(key, timeout=0.5)):
+            return
+        time.sleep(0.1)
 
 
 def request_plan(
@@ -120,7 +136,8 @@ def plan(
 ) -> None:
     """Ask the planner for a plan from the twin's observed state to GOAL, and print its actions and steps."""
     facts = [parse_fact(text) for text in goal]
-    with Bus(bus_config(router), robot, "cli") as bus:
+    with join(router, robot, "cli") as bus:
+        wait_planner_ready(bus, min(timeout, READY_WAIT_S))
         answer = request_plan(bus, facts, scene=scene, timeout=timeout)
         alive = ("planner" in {service for _, service in bus.alive(robot)}) if answer is None else True
     if answer is None:

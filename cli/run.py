@@ -26,7 +26,6 @@ from __future__ import annotations
 import contextlib
 import json
 import queue
-import shlex
 import sys
 import time
 from collections.abc import Iterator
@@ -35,13 +34,12 @@ from typing import TYPE_CHECKING, Annotated
 
 import msgspec
 import typer
-from rich.console import Console
-from rich.table import Table
+from rich.markup import escape
+from rich.text import Text
 
-from cli import graph as graph_mod
 from cli import stack, watchdog
-from cli.console import NO_STACK, USAGE, err
-from cli.options import bus_config
+from cli.console import NO_STACK, USAGE, Table, err, fail, out
+from cli.options import join, writable_file
 from common.bus import Bus, Publisher
 from common.errors import BusError, ConfigError, RtampError
 from common.messages import ObservedState
@@ -75,6 +73,7 @@ from common.topics import (
 
 if TYPE_CHECKING:
     from cli.scenario import Episode, Loaded, RunResult
+    from cli.startup import Startup
 
 __all__ = ["own_stack", "recording", "register", "run_episode", "show", "stack_settings"]
 
@@ -108,7 +107,6 @@ STALL_S = 30.0
 PLANNING_S = 120.0
 """Wall seconds the planner gets to answer the plan request."""
 
-out = Console()
 
 
 # -- the core: one episode on a bus ------------------------------------------------------------------
@@ -178,7 +176,7 @@ def _drive(
         if episode.phase != phase:
             phase, phase_since = episode.phase, time.monotonic()
             if progress:
-                err.print(f"[dim]{phase_since - began:6.1f} s  {phase}[/dim]")
+                err.print(f"[dim]{phase_since - began:6.1f} s  {phase}[/dim]", markup=True)
 
 
 def _stalled_why(phase: str, waited: float) -> str:
@@ -223,16 +221,6 @@ def stack_settings(loaded: Loaded, *, mode: str, seed: int, recording: str) -> d
     }
 
 
-def _swaps(settings: dict[str, list[str]]) -> list[str]:
-    """``--swap`` entries: each process's graph command with its settings appended."""
-    graph = graph_mod.load(graph_mod.DEFAULT_GRAPH)
-    swaps = []
-    for name, sets in settings.items():
-        args = " ".join(f"--set {shlex.quote(s)}".replace("$", "$$") for s in sets)
-        swaps.append(f"{name}={graph.processes[name].command} {args}")
-    return swaps
-
-
 @contextlib.contextmanager
 def _quiet(enabled: bool) -> Iterator[None]:
     """Send what ``rtamp up``/``down`` print to stderr (``--json`` keeps stdout for the result)."""
@@ -248,18 +236,23 @@ def own_stack(run_dir: Path, robot: str, settings: dict[str, list[str]], *, quie
     router = f"tcp/127.0.0.1:{free_port()}"
     try:
         with _quiet(quiet):
-            stack.up(
-                router=router,
-                robot=robot,
-                run_dir=run_dir,
-                graph=graph_mod.DEFAULT_GRAPH,
-                swap=_swaps(settings),
-                timeout=60.0,
-            )
-    except typer.Exit:  # `rtamp up` said why (and stopped what had started)
-        raise typer.Exit(NO_STACK) from None
+            _, startup = stack.bring_up(run_dir, router=router, robot=robot, settings=settings, console=out)
+            _say_detector(startup)
+    except RtampError as error:  # a process's log lines are printed already, the stack stopped
+        raise fail(str(error), NO_STACK) from None
     with watchdog.watched(run_dir, lambda: _down(run_dir)):
         yield router
+
+
+def _say_detector(startup: Startup) -> None:
+    """Whether the run's actions get verdicts: the detector's models, or why it has none."""
+    health = startup.health.get("detector")
+    if health is None:
+        return
+    if health.state == "ready":
+        out.print(f"detector: judging with {health.reason}", markup=False, highlight=False)
+    else:
+        out.print(f"detector: {health.reason}; no verdicts in this run", markup=False, highlight=False)
 
 
 def _down(run_dir: Path) -> None:
@@ -291,8 +284,7 @@ def _load(name: str) -> Loaded:
     try:
         return load(find(name))
     except ConfigError as error:  # ScenarioError included
-        err.print(f"[red]error:[/red] {error}", markup=True)
-        raise typer.Exit(USAGE) from None
+        raise fail(str(error), USAGE) from None
 
 
 def _name(loaded: Loaded, mode: str, seed: int) -> str:
@@ -330,8 +322,7 @@ def run(
     try:
         result = _run(loaded, mode, seed, router, robot, run_dir, log, as_json, timeout)
     except (BusError, RtampError) as error:
-        err.print(f"[red]error:[/red] {error}", markup=True)
-        raise typer.Exit(NO_STACK) from None
+        raise fail(str(error), NO_STACK) from None
     result = msgspec.structs.replace(result, log=str(log) if log.is_file() else "")
     if plot and log.is_file():
         result = msgspec.structs.replace(result, plots=[str(p) for p in plots.plot_run(log, loaded, result)])
@@ -355,12 +346,12 @@ def _run(
     timeout: float,
 ) -> RunResult:
     if router:
-        with Bus(bus_config(router), robot, "scenario") as bus, recording(bus, log):
+        with join(router, robot, "scenario") as bus, recording(bus, log):
             return run_episode(bus, loaded, mode=mode, seed=seed, wall_timeout_s=timeout, progress=not quiet)
     settings = stack_settings(loaded, mode=mode, seed=seed, recording=log.name)
     with (
         own_stack(run_dir, robot, settings, quiet=quiet) as own,
-        Bus(bus_config(own), robot, "scenario") as bus,
+        join(own, robot, "scenario") as bus,
     ):
         return run_episode(bus, loaded, mode=mode, seed=seed, wall_timeout_s=timeout, progress=not quiet)
 
@@ -373,14 +364,13 @@ def _s(value: float | None) -> str:
 
 
 def _yes(ok: bool) -> str:
-    return "[green]yes[/green]" if ok else "[red]no[/red]"
+    return "yes" if ok else "no"
 
 
 def show(result: RunResult) -> None:
-    """The short tables of ``rtamp run``."""
-    title = f"{result.scenario} ({result.mode}, seed {result.seed}): " + (
-        "[green]success[/green]" if result.success else "[red]failure[/red]"
-    )
+    """The short tables of ``rtamp run``, then the paths of its log and plots, whole, a line each."""
+    said = "success" if result.success else "failure"
+    title = f"{result.scenario} ({result.mode}, seed {result.seed}): {said}"
     table = Table(title=title, show_header=False, title_justify="left")
     table.add_column(style="bold")
     table.add_column()
@@ -396,24 +386,21 @@ def show(result: RunResult) -> None:
     )
     for f in result.perturbations:
         when = f"at {_s(f.sim_s)}" if f.sim_s is not None else ""
-        table.add_row("perturbation", f"{f.name} ({f.kind}): {f.status} {when} [dim]{f.why} {f.reason}[/dim]")
+        table.add_row("perturbation", f"{f.name} ({f.kind}): {f.status} {when} {f.why} {f.reason}".rstrip())
     r = result.reactions
     table.add_row("triggered", ", ".join(f"{k} x{v}" for k, v in r.triggered.items()) or "none")
     table.add_row("policies", ", ".join(f"{k} x{v}" for k, v in r.policies.items()) or "none")
     table.add_row("escalations", "; ".join(r.escalations) or "none")
     missing = [*result.expected.get("missing_rts", []), *result.expected.get("missing_policies", [])]
-    table.add_row(
-        "expected", "all seen" if not missing else f"[yellow]not seen: {', '.join(missing)}[/yellow]"
-    )
+    table.add_row("expected", "all seen" if not missing else f"not seen: {', '.join(missing)}")
     for e in result.errors:
-        table.add_row("error", f"[red]{e}[/red]")
+        table.add_row("error", Text(e, style="red"))
     table.add_row("time", f"{result.sim_s:.2f} s sim, {result.wall_s:.1f} s wall")
-    table.add_row("log", result.log or "-")
-    for p in result.plots:
-        table.add_row("plot", p)
     out.print(table)
     if result.latency:
         out.print(_latency_table(result))
+    for name, path in [("log", result.log or "-"), *(("plot", p) for p in result.plots)]:
+        print(f"{name}: {path}")
 
 
 def _latency_table(result: RunResult) -> Table:
@@ -469,7 +456,7 @@ def check(files: Annotated[list[str], typer.Argument(help="scenario files or shi
         try:
             loaded = load(find(name))
         except ConfigError as error:
-            err.print(f"[red]refused[/red] {error}", markup=True)
+            err.print(f"[red]refused[/red] {escape(str(error))}", markup=True)
             bad += 1
             continue
         out.print(f"ok {loaded.path}")
@@ -492,7 +479,7 @@ def plot_logs(
     missing = [str(log) for log in logs if not log.is_file()]
     if missing:
         raise typer.BadParameter(f"no recording at {', '.join(missing)}", param_hint="LOGS")
-    out.parent.mkdir(parents=True, exist_ok=True)
+    writable_file(out, "--out").parent.mkdir(parents=True, exist_ok=True)
     for path in plots.plot_runs([(log.stem, log) for log in logs], loaded, out):
         print(path.resolve())
 

@@ -1,9 +1,11 @@
 """rtamp commands: bring a stack up and down, show its status, read a service's log.
 
 ``up`` generates supervisord's configuration from the process graph, starts
-supervisord as a daemon and waits until every process's liveliness token is on
-the bus. ``status`` joins supervisord's view (state, pid, uptime) with the bus's
-(liveliness, health). Router and robot are remembered in the run directory.
+supervisord as a daemon and waits until every process reports ready
+(:mod:`cli.startup`), printing each one's time to ready; :func:`bring_up` is
+the same for the commands that bring a stack up for themselves. ``status``
+joins supervisord's view (state, pid, uptime) with the bus's (liveliness,
+health). Router and robot are remembered in the run directory.
 """
 
 from __future__ import annotations
@@ -11,25 +13,28 @@ from __future__ import annotations
 import contextlib
 import json
 import os
-import socket
 import time
 from collections import deque
+from collections.abc import Mapping
 from pathlib import Path
 from typing import Annotated, Any
 
 import typer
+from rich import box
 from rich.console import Console
-from rich.table import Table
+from rich.text import Text
 
 from cli import graph as graph_mod
-from cli.options import DEFAULT_ROUTER, Robot, Router, bus_config
+from cli.console import USAGE, Table, err, fail, out, print_warning
+from cli.options import DEFAULT_ROUTER, Robot, Router, bus_config, listening
+from cli.startup import NotUp, Startup, wait_ready
 from cli.supervise import StackDir, StackDown, StackState, render_config, start, stop
 from common.bus import Bus
 from common.errors import BusError, ConfigError, RtampError
 from common.messages import Health
 from common.topics import health_pattern
 
-__all__ = ["RunDir", "register"]
+__all__ = ["DEFAULT_BUDGET_S", "RunDir", "bring_up", "register"]
 
 RunDir = Annotated[
     Path,
@@ -37,18 +42,13 @@ RunDir = Annotated[
 ]
 DEFAULT_RUN_DIR = Path("runs")
 
-_FAILED = {"BACKOFF", "FATAL", "EXITED", "STOPPED", "UNKNOWN"}
-"""States in which a starting process has exited: services wait for the router, so this is a fault."""
+DEFAULT_BUDGET_S = 120.0
+"""How long ``up`` waits by default for every process to be ready. Generous on purpose: a process that
+exits ends the wait at once, so the budget only bounds a start that hangs, and a cold start of the whole
+stack on a loaded 2-core machine must fit (``rtamp bench up`` measures it)."""
 _BUS_CLIENT = "rtamp"
 _HEALTH_TIMEOUT_S = 0.5
 
-out = Console()
-err = Console(stderr=True, soft_wrap=True)
-
-
-def _fail(message: str, code: int = 1) -> typer.Exit:
-    err.print(f"[red]error:[/red] {message}", highlight=False)
-    return typer.Exit(code)
 
 
 def tail(path: Path, lines: int) -> str:
@@ -70,17 +70,6 @@ def _parse_swaps(swaps: list[str]) -> dict[str, str]:
     return parsed
 
 
-def _listening(endpoint: str) -> bool:
-    """Whether something already accepts connections on a ``tcp/host:port`` endpoint."""
-    proto, _, address = endpoint.partition("/")
-    host, _, port = address.rpartition(":")
-    if proto != "tcp" or not port.isdigit():
-        return False
-    with socket.socket(socket.AF_INET6 if ":" in host else socket.AF_INET) as probe:
-        probe.settimeout(0.2)
-        return probe.connect_ex((host.strip("[]"), int(port))) == 0
-
-
 def _open_bus(state: StackState, deadline: float) -> Bus:
     """A client session on the stack's router, retried until ``deadline`` (the router may be starting)."""
     while True:
@@ -96,36 +85,66 @@ def _alive(bus: Bus, robot: str) -> set[str]:
     return {service for _, service in bus.alive(robot, timeout=0.5)}
 
 
-class _NotUp(RtampError):
-    def __init__(self, service: str, why: str) -> None:
-        super().__init__(f"{service} did not come up: {why}")
-        self.service = service
+def _scene_settings(scene: str | None) -> dict[str, list[str]]:
+    """The twin's ``--set`` for ``--scene`` (an unknown scene is refused before anything starts)."""
+    if scene is None:
+        return {}
+    from services.twin.scenes import SCENES  # MuJoCo: only when a scene is chosen
+
+    if scene not in SCENES:
+        raise ConfigError(f"unknown scene {scene!r}; scenes: {', '.join(SCENES)} (`rtamp scene list`)")
+    return {"twin": [f"scene={scene}"]}
 
 
-def _first_failure(stack: StackDir, waiting: set[str]) -> dict[str, Any] | None:
-    for info in stack.processes():
-        if info["name"] in waiting and info["statename"] in _FAILED:
-            return info
-    return None
+def bring_up(
+    run_dir: Path,
+    *,
+    router: str,
+    robot: str = "sim",
+    graph: Path = graph_mod.DEFAULT_GRAPH,
+    swaps: Mapping[str, str] | None = None,
+    settings: Mapping[str, list[str]] | None = None,
+    timeout: float = DEFAULT_BUDGET_S,
+    console: Console = err,
+) -> tuple[StackState, Startup]:
+    """Start the stack under supervisord and wait until every process is up (:mod:`cli.startup`).
 
-
-def _wait_ready(stack: StackDir, state: StackState, timeout: float) -> None:
-    """Return once every process is alive on the bus; raise naming the first that is not."""
-    deadline = time.monotonic() + timeout
-    waiting = set(state.processes)
+    ``swaps`` replace processes' commands; ``settings`` append ``--set`` overrides to them. A refused
+    graph, swap or setting raises :class:`ConfigError` with nothing started; a process that exits or is
+    still starting after ``timeout`` raises :class:`~cli.startup.NotUp` once its last log lines are on
+    ``console`` and the stack is stopped again.
+    """
+    began = time.monotonic()
+    stack = StackDir(run_dir)
+    if stack.is_up():
+        up_there = f"a stack is already up in {stack.run_dir}"
+        raise RtampError(f"{up_there}; see `rtamp status`, or `rtamp down` first")
+    if listening(router):
+        raise RtampError(f"something already listens on {router} (another stack?); choose another --router")
+    checked = graph_mod.check(graph_mod.swapped(graph_mod.load(graph), swaps or {}), graph)
+    graph_ = graph_mod.configured(checked, settings or {})
+    config = render_config(graph_, stack, router=router, robot=robot, workdir=Path.cwd())
+    state = StackState(
+        router=router,
+        robot=robot,
+        graph=str(graph),
+        processes=list(graph_.processes),
+        started_unix=time.time(),
+    )
+    stack.fresh_logs()
+    stack.write_state(state)
+    start(stack, config)
     try:
-        with _open_bus(state, deadline) as bus:
-            while waiting and time.monotonic() < deadline:
-                failed = _first_failure(stack, waiting)
-                if failed is not None:
-                    raise _NotUp(failed["name"], f"supervisor says {failed['statename']}")
-                waiting -= _alive(bus, state.robot)
-                time.sleep(0.1)
-    except BusError as error:
-        raise _NotUp("router", f"cannot reach the router: {error}") from None
-    if waiting:
-        name = sorted(waiting, key=state.processes.index)[0]
-        raise _NotUp(name, f"no liveliness token within {timeout:g} s")
+        with _open_bus(state, began + timeout) as bus:
+            return state, wait_ready(stack, state, bus, began=began, timeout=timeout, console=console)
+    except (NotUp, BusError) as error:
+        failed = error if isinstance(error, NotUp) else NotUp("router", f"cannot reach it: {error}")
+        log = stack.log(failed.service)
+        console.print(f"--- last lines of {log} ---\n{tail(log, 20)}", highlight=False, markup=False)
+        with contextlib.suppress(StackDown):
+            stop(stack)
+        why = f"{failed.why}; the stack was stopped (logs stay in {stack.logs})"
+        raise NotUp(failed.service, why) from None
 
 
 def _in_graph_order(stack: StackDir, state: StackState) -> list[dict[str, Any]]:
@@ -133,13 +152,22 @@ def _in_graph_order(stack: StackDir, state: StackState) -> list[dict[str, Any]]:
     return sorted(stack.processes(), key=lambda info: rank.get(info["name"], len(rank)))
 
 
-def _up_table(stack: StackDir, state: StackState, took_s: float) -> Table:
-    table = Table(title=f"stack up in {took_s:.1f} s: robot {state.robot} on {state.router}")
-    for column in ("service", "pid", "alive", "log"):
-        table.add_column(column)
+def _print_up(stack: StackDir, state: StackState, startup: Startup) -> None:
+    """How long the start took, each process's pid and time to ready, then what is not plain ready, and
+    where the logs are (paths whole, on lines of their own)."""
+    took = max(startup.up_at.values(), default=0.0)
+    out.print(f"stack up in {took:.1f} s: robot {state.robot} on {state.router}", highlight=False)
+    table = Table("service", "pid", "ready in", "health", box=box.SIMPLE_HEAD)
     for info in _in_graph_order(stack, state):
-        table.add_row(info["name"], str(info["pid"]), "[green]yes[/green]", str(stack.log(info["name"])))
-    return table
+        name, own = info["name"], startup.ready_s(info["name"])
+        health = startup.health[name]
+        table.add_row(name, str(info["pid"]), "-" if own is None else f"{own:.2f} s", health.state)
+    out.print(table)
+    for name in state.processes:
+        health = startup.health[name]
+        if health.reason and health.state != "ready":
+            out.print(f"{name} is {health.state}: {health.reason}", markup=False, highlight=False)
+    out.print(f"logs: {stack.logs}/<service>.log (`rtamp logs SERVICE`)", markup=False, highlight=False)
 
 
 def up(
@@ -150,39 +178,29 @@ def up(
     swap: Annotated[
         list[str], typer.Option("--swap", help="SERVICE=COMMAND: run another implementation of a process.")
     ] = [],  # noqa: B006 - typer reads the default, it is never mutated
-    timeout: Annotated[float, typer.Option(help="seconds to wait for every process.")] = 20.0,
+    scene: Annotated[
+        str | None, typer.Option("--scene", help="the twin's scene (`rtamp scene list`) [default: pour].")
+    ] = None,
+    timeout: Annotated[
+        float, typer.Option(help="seconds to wait for every process to be ready.")
+    ] = DEFAULT_BUDGET_S,
 ) -> None:
-    """Start the stack under supervisord and wait until every process is alive on the bus."""
-    stack = StackDir(run_dir)
-    if stack.is_up():
-        raise _fail(f"a stack is already up in {stack.run_dir}; see `rtamp status`, or `rtamp down` first")
-    if _listening(router):
-        raise _fail(f"something already listens on {router} (another stack?); choose another --router")
-    began = time.monotonic()
+    """Start the stack under supervisord and wait until every process is ready; print each one's time."""
     try:
-        graph_ = graph_mod.check(graph_mod.swapped(graph_mod.load(graph), _parse_swaps(swap)), graph)
-        config = render_config(graph_, stack, router=router, robot=robot, workdir=Path.cwd())
-        state = StackState(
+        state, startup = bring_up(
+            run_dir,
             router=router,
             robot=robot,
-            graph=str(graph),
-            processes=list(graph_.processes),
-            started_unix=time.time(),
+            graph=graph,
+            swaps=_parse_swaps(swap),
+            settings=_scene_settings(scene),
+            timeout=timeout,
         )
-        stack.fresh_logs()
-        stack.write_state(state)
-        start(stack, config)
+    except ConfigError as error:
+        raise fail(str(error), USAGE) from None
     except RtampError as error:
-        raise _fail(str(error), 2 if isinstance(error, ConfigError) else 1) from None
-    try:
-        _wait_ready(stack, state, timeout)
-    except _NotUp as error:
-        log = stack.log(error.service)
-        err.print(f"--- last lines of {log} ---\n{tail(log, 20)}", highlight=False, markup=False)
-        with contextlib.suppress(StackDown):
-            stop(stack)
-        raise _fail(f"{error}; the stack was stopped (logs stay in {stack.logs})") from None
-    out.print(_up_table(stack, state, time.monotonic() - began))
+        raise fail(str(error)) from None
+    _print_up(StackDir(run_dir), state, startup)
 
 
 def down(run_dir: RunDir = DEFAULT_RUN_DIR) -> None:
@@ -194,7 +212,7 @@ def down(run_dir: RunDir = DEFAULT_RUN_DIR) -> None:
         out.print(f"no stack is up in {stack.run_dir}")
         return
     if killed:
-        err.print(f"[yellow]had to SIGKILL pids {killed}[/yellow]")
+        print_warning(f"had to SIGKILL pids {killed}")
     out.print(f"stack in {stack.run_dir} is down")
 
 
@@ -231,7 +249,7 @@ def _status_table(state: StackState, services: dict[str, dict[str, Any]]) -> Tab
         health = row["health"]
         shown = "-" if health is None else " ".join(filter(None, (health["state"], health["reason"])))
         uptime = "-" if row["uptime_s"] is None else f"{row['uptime_s']:.0f} s"
-        alive = "[green]yes[/green]" if row["alive"] else "[red]no[/red]"
+        alive = Text("yes", style="green") if row["alive"] else Text("no", style="red")
         table.add_row(name, row["state"], str(row["pid"] or "-"), uptime, alive, shown)
     return table
 
@@ -248,7 +266,7 @@ def status(
     except (StackDown, ConfigError) as error:
         if as_json:
             out.print_json(json.dumps({"up": False, "run_dir": str(stack.run_dir), "reason": str(error)}))
-        raise _fail(str(error)) from None
+        raise fail(str(error)) from None
     alive, health = _bus_view(state)
     services = {info["name"]: _service_row(info, alive, health) for info in infos}
     if as_json:
@@ -285,7 +303,7 @@ def logs(
     path = stack.log(service)
     if not path.exists():
         known = sorted(p.stem for p in stack.logs.glob("*.log")) if stack.logs.is_dir() else []
-        raise _fail(f"no log for {service!r} in {stack.logs}; logs there: {', '.join(known) or 'none'}")
+        raise fail(f"no log for {service!r} in {stack.logs}; logs there: {', '.join(known) or 'none'}")
     print(tail(path, lines), end="", flush=True)
     if follow:
         _follow(path)

@@ -81,10 +81,21 @@ class BusConfig(msgspec.Struct, frozen=True, forbid_unknown_fields=True):
             cfg.insert_json5("connect/timeout_ms", str(self.connect_timeout_ms))
             cfg.insert_json5(
                 "connect/retry",
-                '{"period_init_ms": 100, "period_max_ms": 1000, "period_increase_factor": 2}',
+                '{"period_init_ms": 50, "period_max_ms": 250, "period_increase_factor": 2}',
             )
             cfg.insert_json5("listen/endpoints", "[]")
         return cfg
+
+
+def _session_error(config: BusConfig, err: zenoh.ZError) -> str:
+    """What went wrong opening a session, in words: zenoh's text names a source file and line of its own."""
+    text = str(err)
+    if "Unable to connect" in text:
+        return f"no zenoh router answers at {config.router} (waited {config.connect_timeout_ms} ms)"
+    if "Endpoints must be of the form" in text:
+        bad = config.router if config.mode != "router" else ", ".join(config.listen or [config.router])
+        return f"{bad!r} is not a zenoh endpoint: write <protocol>/<address>, e.g. tcp/127.0.0.1:7447"
+    return f"cannot open zenoh session ({config.mode} -> {config.router}): {text.split(' at /')[0]}"
 
 
 def encoding_for(type_: type) -> zenoh.Encoding:
@@ -188,7 +199,7 @@ class Bus:
         try:
             self.session = zenoh.open(config.zenoh_config())
         except zenoh.ZError as err:
-            raise BusError(f"cannot open zenoh session ({config.mode} -> {config.router}): {err}") from err
+            raise BusError(_session_error(config, err)) from err
 
     def __enter__(self) -> Bus:
         return self

@@ -37,8 +37,9 @@ def port_is_listening(port: int) -> bool:
         return s.connect_ex(("127.0.0.1", port)) == 0
 
 
-def wait_for(predicate: Callable[[], object], timeout: float = 10.0, period: float = 0.05) -> object:
-    """Poll ``predicate`` until it returns something truthy; fail the test on timeout."""
+def wait_for(predicate: Callable[[], object], timeout: float = 30.0, period: float = 0.05) -> object:
+    """Poll ``predicate`` until it returns something truthy; fail the test on timeout. The timeout is a
+    budget for a loaded machine, never a figure a test asserts: it costs nothing when things work."""
     deadline = time.monotonic() + timeout
     while True:
         value = predicate()

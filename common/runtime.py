@@ -8,6 +8,14 @@ and reports ``ready``; SIGTERM and Ctrl-C set the stop event, and the session
 is closed on every path so no zenoh thread outlives the process's work. A
 process still alive ``stop_report_s`` after the signal writes every thread's
 stack to its log (:mod:`faulthandler`): a stop that hangs says where.
+
+A stack's processes start at once: a service imports its libraries at the
+top of its modules, while the router is starting too, and ``setup()`` warms
+what must be warm (compiles the scene, builds the planner, loads the models)
+with the health saying ``starting``, so ``rtamp up`` shows it starting rather
+than silent. A library only some runs need (torch, for a detector with a
+model) is imported by the code that needs it. Health carries the time from the
+process's start to ``ready``.
 """
 
 from __future__ import annotations
@@ -37,6 +45,20 @@ log = logging.getLogger(__name__)
 
 C = TypeVar("C", bound=ServiceConfig)
 State = Literal["starting", "ready", "degraded"]
+
+
+def process_age_s() -> float:
+    """Seconds since this process started, its interpreter's start and imports included (Linux's
+    ``/proc``; elsewhere, since this module was imported)."""
+    try:
+        with open("/proc/self/stat") as stat, open("/proc/uptime") as uptime:
+            start_ticks = int(stat.read().rpartition(")")[2].split()[19])
+            return float(uptime.read().split()[0]) - start_ticks / os.sysconf("SC_CLK_TCK")
+    except (OSError, ValueError, IndexError):
+        return time.monotonic() - _IMPORTED
+
+
+_IMPORTED = time.monotonic()
 
 
 def software_version() -> str:
@@ -78,14 +100,14 @@ class _Health:
         self._bus = bus
         self._service = service
         self._period_s = period_s
-        self._started = time.monotonic()
-        self._ready = False
+        self._started = time.monotonic() - process_age_s()
+        self.ready_s = 0.0
         topic = health_topic(bus.service)
         self._pub: Publisher = bus.publisher(topic)
         bus.serve(topic.key(bus.robot), self.message)
 
     def message(self) -> Health:
-        state, reason = self._service.condition() if self._ready else ("starting", "")
+        state, reason = self._service.condition() if self.ready_s else ("starting", "")
         return Health(
             header=self._pub.header(0),
             service=self._bus.service,
@@ -94,11 +116,12 @@ class _Health:
             pid=os.getpid(),
             version=software_version(),
             uptime_s=time.monotonic() - self._started,
+            ready_s=self.ready_s,
             counters=self._bus.stats.totals(),
         )
 
     def mark_ready(self) -> None:
-        self._ready = True
+        self.ready_s = max(time.monotonic() - self._started, 1e-9)
         self.publish()
 
     def publish(self) -> None:
@@ -176,7 +199,13 @@ def _serve(service_type: type[Service], config: ServiceConfig, stop: threading.E
         try:
             bus.declare_alive()
             health.mark_ready()
-            log.info("%s ready on %s (robot %s)", service_type.name, config.bus.router, config.robot)
+            log.info(
+                "%s ready in %.2f s on %s (robot %s)",
+                service_type.name,
+                health.ready_s,
+                config.bus.router,
+                config.robot,
+            )
             beat = threading.Thread(target=health.loop, args=(stop,), name="health", daemon=True)
             beat.start()
             service.run(stop)

@@ -37,6 +37,7 @@ from common.messages.plan import (
     TrajectoryPoint,
 )
 from common.messages.reactivity import (
+    PLANNER_POLICIES,
     POLICIES,
     SEVERITY,
     MonitorCommand,
@@ -74,6 +75,7 @@ from common.messages.world import (
 
 __all__ = [
     "MESSAGE_TYPES",
+    "PLANNER_POLICIES",
     "PLAN_ENDS",
     "POLICIES",
     "SEVERITY",

@@ -13,6 +13,7 @@ import msgspec
 from common.messages.base import Finite, Header, NonNegInt, Pose
 
 __all__ = [
+    "PLANNER_POLICIES",
     "POLICIES",
     "SEVERITY",
     "TRIGGER_EVENTS",
@@ -32,6 +33,8 @@ Policy = Literal["step.complete", "geom.adapt", "geom.replan", "symb.replan", "t
 POLICIES: tuple[str, ...] = Policy.__args__
 SEVERITY: dict[str, int] = {name: rank for rank, name in enumerate(POLICIES)}
 """Severity rank of each policy; of reactions triggered together the highest wins."""
+PLANNER_POLICIES: tuple[Policy, ...] = ("geom.adapt", "geom.replan", "symb.replan")
+"""The policies the planner answers (with an update or not applicable); the executor acts on the rest."""
 
 
 class MonitorCommand(msgspec.Struct, frozen=True):

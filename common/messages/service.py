@@ -14,8 +14,10 @@ __all__ = ["Health"]
 class Health(msgspec.Struct, frozen=True):
     """``starting`` until set-up is done, then ``ready``; ``degraded`` says why in ``reason``.
 
-    ``counters`` carries what the process counts (e.g. ``decode_errors``), so
-    ``rtamp status`` can show a service that drops bad payloads.
+    ``uptime_s`` counts from the process's start (its interpreter's, imports included); ``ready_s`` is
+    how long it took to become ready, 0 while it is starting, so ``rtamp up`` can say where a start's
+    time went. ``counters`` carries what the process counts (e.g. ``decode_errors``), so ``rtamp
+    status`` can show a service that drops bad payloads.
     """
 
     header: Header
@@ -25,4 +27,5 @@ class Health(msgspec.Struct, frozen=True):
     pid: int = 0
     version: str = ""
     uptime_s: Finite = 0.0
+    ready_s: Finite = 0.0
     counters: dict[str, int] = {}

@@ -6,7 +6,12 @@ model. The copy therefore starts from MuJoCo's own ``MjSpec.to_xml`` (includes
 and defaults already resolved by MuJoCo), wraps every top-level body and site
 under one root body at identity, drops free-jointed bodies (objects, not robot)
 and keyframes, and makes the asset directories absolute so the copy can live
-anywhere.
+anywhere. Geoms that neither collide nor are collided with (``contype`` and
+``conaffinity`` 0: what a viewer draws) are left out, with the meshes only they
+use: Pinocchio builds the kinematic and collision models alone, the bodies'
+inertials are stated, and those meshes are nine tenths of the vertices MuJoCo
+would otherwise process on every start (about a second of each process that
+builds kinematics).
 
 ``to_xml`` writes six significant digits, so every number that kinematics depends
 on (body poses, joint positions, axes and ranges, site poses) is rewritten from
@@ -31,7 +36,10 @@ _ALTERNATIVE_ORIENTATIONS = ("euler", "axisangle", "xyaxes", "zaxis")
 
 
 def normalised_mjcf(spec: mujoco.MjSpec, model_dir: Path) -> str:
-    """MJCF text of ``spec`` for Pinocchio; relative asset paths are taken from ``model_dir``."""
+    """MJCF text of ``spec`` for Pinocchio; relative asset paths are taken from ``model_dir``.
+
+    ``spec`` loses its drawn-only geoms and meshes: pass a fresh one."""
+    _drop_drawn_only(spec)
     model = spec.compile()
     root = ET.fromstring(spec.to_xml())
     _absolute_asset_dirs(root, model_dir)
@@ -46,6 +54,17 @@ def normalised_mjcf(spec: mujoco.MjSpec, model_dir: Path) -> str:
     _copy_compiled_numbers(worldbody, model)
     _wrap_under_root(worldbody)
     return ET.tostring(root, encoding="unicode")
+
+
+def _drop_drawn_only(spec: mujoco.MjSpec) -> None:
+    """Delete the geoms that take part in no contact, and the meshes no other geom uses."""
+    drawn = [geom for geom in spec.geoms if geom.contype == 0 and geom.conaffinity == 0]
+    kept_meshes = {geom.meshname for geom in spec.geoms if geom.contype or geom.conaffinity}
+    for geom in drawn:
+        spec.delete(geom)
+    for mesh in list(spec.meshes):
+        if mesh.name not in kept_meshes:
+            spec.delete(mesh)
 
 
 def _absolute_asset_dirs(root: ET.Element, model_dir: Path) -> None:

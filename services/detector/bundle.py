@@ -24,13 +24,13 @@ import dataclasses
 import json
 import re
 from pathlib import Path
-from typing import Any, Literal
+from typing import Any
 
 from services.detector.checkpoint import Checkpoint, load_checkpoint, load_model, names_differ
 from services.detector.errors import CheckpointError
 from services.detector.inputs import FROM_START, state_names
 from services.detector.models import ActionModel, DetectModel
-from services.detector.paths import MODEL_DIR
+from services.detector.paths import DEFAULT_SOURCE, MODEL_DIR, PRETRAINED_FILE, Source
 
 __all__ = [
     "ACTION_FILE",
@@ -47,14 +47,8 @@ __all__ = [
 ]
 
 ACTION_FILE = "action.pt"
-PRETRAINED_FILE = "detect.pt"
 MANIFEST = "model.json"
 FORMAT = "rtamp-detector-model"
-
-Source = Literal["demos", "executions", "scratch"]
-DEFAULT_SOURCE: Source = "executions"
-"""Which fine-tuned models judge unless told: the executions', the only ones that pass eval's targets
-(README, Measured); the seed's are ``demos``."""
 _NAMES: dict[Source, str] = {
     "demos": "detect-{label}.pt",
     "executions": "detect-{label}-executions.pt",

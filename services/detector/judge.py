@@ -35,7 +35,7 @@ from __future__ import annotations
 import dataclasses
 from collections import OrderedDict, deque
 from collections.abc import Callable
-from typing import NamedTuple
+from typing import TYPE_CHECKING, NamedTuple
 
 import msgspec
 import numpy as np
@@ -52,14 +52,17 @@ from common.messages import (
     PlanUpdate,
     StepEvent,
 )
-from services.detector.bundle import DEFAULT_SOURCE, Bundle, Source
 from services.detector.config import DETECT_LABELS
 from services.detector.errors import CheckpointError
 from services.detector.features import FeatureContext, Features, context_of, features_for
 from services.detector.inputs import execution_inputs
 from services.detector.labels import IDLE, LabelError, label_map, step_name
-from services.detector.models import DetectModel, probabilities
+from services.detector.paths import DEFAULT_SOURCE, Source
 from services.detector.windows import last_window
+
+if TYPE_CHECKING:
+    from services.detector.bundle import Bundle
+    from services.detector.models import DetectModel
 
 __all__ = ["ENDING_STEP_EVENTS", "Judge", "JudgeConfig"]
 
@@ -302,6 +305,8 @@ class Judge:
                 label=label,
                 available=False,
             )
+        from services.detector.models import probabilities  # with a model: a judge without one needs no torch
+
         window = last_window(ex.samples, ex.model.config.window)[0]
         p = probabilities(ex.model, execution_inputs(window, self.features.names, ex.first)[None])[0]
         return DetectorVerdict(

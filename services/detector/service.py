@@ -24,7 +24,7 @@ import logging
 import queue
 import threading
 from pathlib import Path
-from typing import Annotated
+from typing import TYPE_CHECKING, Annotated
 
 import msgspec
 
@@ -42,12 +42,13 @@ from common.topics import (
     VERDICT,
     tick_ack_topic,
 )
-from services.detector.bundle import DEFAULT_SOURCE, PRETRAINED_FILE, Bundle, Source, load_bundle
 from services.detector.errors import CheckpointError
 from services.detector.features import features_for
 from services.detector.judge import Judge, JudgeConfig
-from services.detector.models import configure_cpu
-from services.detector.paths import MODEL_DIR
+from services.detector.paths import DEFAULT_SOURCE, MODEL_DIR, PRETRAINED_FILE, Source
+
+if TYPE_CHECKING:
+    from services.detector.bundle import Bundle
 
 __all__ = ["INPUTS", "DetectorConfig", "DetectorService", "load_model_dir"]
 
@@ -74,12 +75,20 @@ class DetectorConfig(ServiceConfig, kw_only=True, forbid_unknown_fields=True):
     threads: Annotated[int, msgspec.Meta(ge=1, le=64)] = 1
 
 
-def load_model_dir(path: str | Path, robot: str) -> tuple[Bundle | None, str]:
-    """The bundle in ``path`` for ``robot``'s features, or None and why not (the health's reason)."""
+def load_model_dir(path: str | Path, robot: str, threads: int = 1) -> tuple[Bundle | None, str]:
+    """The bundle in ``path`` for ``robot``'s features, or None and why not (the health's reason).
+
+    Torch is imported, and set up for ``threads``, only when there is a model to load: without one the
+    service starts in a fraction of the time (torch's import is most of a start).
+    """
     path = Path(path)
     if not (path / PRETRAINED_FILE).is_file():
         missing = path if not path.is_dir() else path / PRETRAINED_FILE
         return None, f"no model: {missing} missing (run `rtamp detector train --quick`)"
+    from services.detector.bundle import load_bundle
+    from services.detector.models import configure_cpu
+
+    configure_cpu(threads)
     try:
         return load_bundle(path, features=features_for(robot).names), ""
     except CheckpointError as error:
@@ -105,8 +114,7 @@ class DetectorService(Service[DetectorConfig]):
 
     def setup(self) -> None:
         cfg = self.config
-        configure_cpu(cfg.threads)
-        self.bundle, self._why = load_model_dir(cfg.model_dir, cfg.model)
+        self.bundle, self._why = load_model_dir(cfg.model_dir, cfg.model, cfg.threads)
         if self.bundle is None:
             (log.error if self._why.startswith("model refused") else log.warning)("%s", self._why)
         else:

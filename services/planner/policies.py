@@ -32,6 +32,7 @@ from __future__ import annotations
 from collections.abc import Callable
 
 from common.messages import (
+    PLANNER_POLICIES,
     Action,
     Header,
     ObservedState,
@@ -51,10 +52,7 @@ from services.planner.reachability import at_home_facts
 from services.planner.symbolic import free_facts
 from services.planner.templates.actions import ground, objects_of
 
-__all__ = ["POLICY_NAMES", "NotApplicableError", "Policies"]
-
-POLICY_NAMES = ("geom.adapt", "geom.replan", "symb.replan")
-"""The policies the planner answers; the executor handles the others."""
+__all__ = ["NotApplicableError", "Policies"]
 
 
 class Policies:
@@ -73,7 +71,8 @@ class Policies:
     ) -> PlanUpdate:
         """The update ``request``'s policy makes to ``plan`` from ``observed``; raises NotApplicableError."""
         if request.policy not in self._policies:
-            raise NotApplicableError(f"the planner answers {', '.join(POLICY_NAMES)}, not {request.policy!r}")
+            answered = ", ".join(PLANNER_POLICIES)
+            raise NotApplicableError(f"the planner answers {answered}, not {request.policy!r}")
         if request.plan_id != plan.plan_id or request.revision != plan.revision:
             raise NotApplicableError(
                 f"the request is for {request.plan_id!r} revision {request.revision}, "

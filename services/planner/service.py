@@ -53,6 +53,7 @@ import msgspec
 from common.bus import Bus
 from common.config import ServiceConfig
 from common.messages import (
+    PLANNER_POLICIES,
     Header,
     ObservedState,
     Plan,
@@ -89,7 +90,7 @@ from services.planner.errors import (
     PlannerError,
 )
 from services.planner.hybrid import HybridPlanner
-from services.planner.policies import POLICY_NAMES, Policies
+from services.planner.policies import Policies
 
 __all__ = ["Failure", "PlanStore", "PlannerConfig", "PlannerService", "failure_of"]
 
@@ -301,7 +302,7 @@ class PlannerService(Service[PlannerConfig]):
 
     def _on_reaction(self, msg: ReactionRequest) -> None:
         """Queue the reactions the planner answers; the executor handles the other policies."""
-        if msg.policy in POLICY_NAMES:
+        if msg.policy in PLANNER_POLICIES:
             self._inbox.put(msg)
 
     def _answer(self, request: PlanRequest) -> None:

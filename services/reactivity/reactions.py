@@ -35,6 +35,7 @@ from dataclasses import dataclass, field
 import msgspec
 
 from common.messages import (
+    PLANNER_POLICIES,
     SEVERITY,
     ExpectedState,
     Header,
@@ -46,9 +47,8 @@ from common.messages import (
 from common.messages.reactivity import ReactionEvent
 from services.reactivity.selection import HALT, LAST_RESORT, Rung, highest
 
-__all__ = ["PLANNER_POLICIES", "Pending", "Reactions", "Resolution"]
+__all__ = ["Pending", "Reactions", "Resolution"]
 
-PLANNER_POLICIES = frozenset({"geom.adapt", "geom.replan", "symb.replan"})
 STEP_ENDS = frozenset({"finished", "preempted", "failed"})
 
 

@@ -194,6 +194,7 @@ def test_health_is_ready_once_the_service_is_up(router, tmp_path, bus):
         ((key, health),) = bus.query(key_expr)
         assert key == "rt/sim/executor/health"
         assert health.state == "ready" and health.service == "executor" and health.pid == proc.popen.pid
+        assert 0 < health.ready_s <= health.uptime_s, "time to ready, from the process's start"
     finally:
         assert proc.stop() == 0
 
@@ -214,5 +215,10 @@ def test_close_is_idempotent(router):
 
 
 def test_an_unreachable_router_is_a_clear_error():
-    with pytest.raises(BusError, match="cannot open zenoh session"):
+    with pytest.raises(BusError, match=r"^no zenoh router answers at tcp/127.0.0.1:1 \(waited 200 ms\)$"):
         Bus(BusConfig(router="tcp/127.0.0.1:1", connect_timeout_ms=200), "sim", "x")
+
+
+def test_an_endpoint_that_is_not_one_says_how_to_write_one():
+    with pytest.raises(BusError, match=r"^'127.0.0.1:7447' is not a zenoh endpoint: write <protocol>/"):
+        Bus(BusConfig(router="127.0.0.1:7447", connect_timeout_ms=200), "sim", "x")

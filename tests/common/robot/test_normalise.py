@@ -13,9 +13,11 @@ from common.robot import RobotDescription
 from common.robot.normalise import ROOT_BODY, normalised_mjcf
 
 # Two top-level bodies, the second fixed at an offset pose, a free-floating object and a
-# keyframe that stops fitting once the object is dropped: each one of Pinocchio's reader limits.
+# keyframe that stops fitting once the object is dropped: each one of Pinocchio's reader limits;
+# and a mesh geom that takes part in no contact (drawn only).
 TWO_ARMS = """
 <mujoco>
+  <asset><mesh name="drawn" vertex="0 0 0  0.01 0 0  0 0.01 0  0 0 0.01"/></asset>
   <worldbody>
     <site name="origin"/>
     <body name="a" pos="0.0123456789012345 0.1 0">
@@ -25,6 +27,7 @@ TWO_ARMS = """
     <body name="b" pos="0.2 -0.1 0.3" quat="0.9238795 0 0.3826834 0">
       <joint name="b1" axis="0 1 0" range="-1 1"/>
       <geom size="0.01" pos="0.1 0 0"/>
+      <geom name="b_drawn" type="mesh" mesh="drawn" contype="0" conaffinity="0"/>
       <site name="b_tip" pos="0.1 0 0"/>
     </body>
     <body name="object" pos="1 0 0">
@@ -57,6 +60,20 @@ def test_free_bodies_and_keyframes_are_dropped(tmp_path: Path) -> None:
     root, _ = _normalised(tmp_path)
     assert root.find("keyframe") is None
     assert root.find(".//body[@name='object']") is None
+
+
+def test_geoms_that_touch_nothing_are_dropped_with_their_meshes(tmp_path: Path) -> None:
+    root, _ = _normalised(tmp_path)
+    assert root.find(".//geom[@name='b_drawn']") is None
+    assert root.find(".//mesh") is None
+    assert len(root.find(".//body[@name='b']").findall("geom")) == 1
+
+
+def test_the_robots_collision_model_keeps_every_colliding_geom(robot: RobotDescription) -> None:
+    colliding = [g.name for g in robot.spec().geoms if g.contype or g.conaffinity]
+    root = ET.fromstring(normalised_mjcf(robot.spec(), robot.mjcf_path.parent))
+    kept = [g.get("name") for g in root.find("worldbody").iter("geom")]
+    assert kept == colliding and colliding
 
 
 def test_mesh_directory_becomes_absolute(robot: RobotDescription, tmp_path: Path) -> None:
