@@ -50,7 +50,7 @@ def test_topics_lists_keys_with_type_and_rate(router, streaming):
     rows = {row["key"]: row for row in json.loads(out.stdout)}
     row = rows["rt/sim/twin/observed"]
     assert row["type"] == "ObservedState"
-    assert 50 < row["rate_hz"] < 400
+    assert 5 < row["rate_hz"] < 400, "about 200 Hz; a loaded machine publishes fewer"
 
 
 def test_echo_prints_decoded_messages_and_stops_after_count(router, streaming):
@@ -79,3 +79,12 @@ def test_echo_yaml_output_names_key_and_type(router, streaming):
     out = run("echo", "rt/sim/twin/observed", "--router", router, "-n", "1", "--timeout", "10")
     assert out.returncode == 0, out.stderr
     assert out.stdout.startswith("--- rt/sim/twin/observed (ObservedState)")
+
+
+def test_echo_on_a_key_nobody_publishes_says_so_and_names_the_closest_that_carry_traffic(router, streaming):
+    out = run("echo", "twin/outcome", "--router", router, "--count", "1", "--timeout", "5")
+    assert out.returncode == 1
+    said = out.stderr.splitlines()
+    assert said[0].startswith("nothing published on rt/sim/twin/outcome in 3 s (still listening); "), said
+    assert "closest: rt/sim/twin/observed" in said[0]
+    assert said[1] == "timed out after 5 s with 0 of 1 messages"

@@ -20,9 +20,6 @@ from services.planner.reachability import (
 from tests.services.planner.conftest import observe
 from tests.services.twin.scripted import hand_at
 
-DERIVE_BUDGET_S = 2.0
-"""A loose ceiling for deriving every reach of one scene (measured: 0.05-0.15 s)."""
-
 
 def reached(task_planner, sim) -> set[str]:
     facts, _ = task_planner.derived_facts(*observe(sim))
@@ -112,16 +109,14 @@ def test_reachable_facts_name_only_the_reaches_that_succeeded(scene_start, task_
 
 
 @pytest.mark.parametrize("scene", ["pour", "coaster", "coaster_handover", "plug"])
-def test_deriving_a_scenes_reaches_takes_well_under_its_budget(
+def test_deriving_a_scenes_reaches_judges_every_thing_for_both_arms(
     scene, scene_start, task_planner, record_property
 ):
     observed, world = observe(scene_start(scene))
     started = time.perf_counter()
     _, reaches = task_planner.derived_facts(observed, world)
-    elapsed = time.perf_counter() - started
+    record_property("derive_s", time.perf_counter() - started)
     assert len(reaches) == 2 * len({r.thing for r in reaches})
-    assert elapsed < DERIVE_BUDGET_S
-    record_property("derive_s", elapsed)
 
 
 def test_half_heights_follow_the_mujoco_size_convention(scene_start):

@@ -2,8 +2,6 @@
 
 from __future__ import annotations
 
-import time
-
 import msgspec
 import numpy as np
 import pinocchio as pin
@@ -134,15 +132,13 @@ def test_compound_objects_collide_part_by_part(scene_start, kinematics):
     assert "target" in {name for c in model.collisions(q) for name in (c.a, c.b)}
 
 
-def test_checks_are_counted_and_fast(scene_start, kinematics):
+def test_checks_are_counted(scene_start, kinematics):
+    """Counted, so `rtamp bench planner` can give their rate."""
     model = SceneModel(kinematics, world_of(scene_start, "pour"))
     q, before = model.q_full(), model.checks
-    started = time.perf_counter()
     for _ in range(200):
         model.in_collision(q)
-    elapsed = time.perf_counter() - started
     assert model.checks - before == 200
-    assert elapsed < 1.0, f"{200 / elapsed:.0f} checks/s"
 
 
 def test_unknown_objects_and_bad_requests_are_named(scene_start, kinematics):

@@ -32,8 +32,6 @@ from tests.services.twin.scripted import grasp
 POURED = Fact("poured", ("container", "target"))
 ON_COASTER = Fact("on", ("bottle", "coaster"))
 DISCONNECTED = Fact("disconnected", ("plug",))
-SOLVE_BUDGET_S = 5.0
-"""A loose ceiling for one Fast Downward solve on these small problems (measured: 0.15-0.3 s)."""
 
 EXPECTED = {
     "pour": (
@@ -84,7 +82,7 @@ def test_each_scene_start_gets_its_expected_plan(scene, scene_start, task_planne
     assert steps(plan) == expected
     assert_valid(plan)
     assert plan.engine == ENGINE_NAME
-    assert 0 < plan.solve_s < SOLVE_BUDGET_S
+    assert plan.solve_s > 0, "the solve is timed (`rtamp bench planner` holds it to its budget)"
     record_property("solve_s", plan.solve_s)
 
 
