@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import difflib
 import sys
 import threading
 import time
@@ -12,16 +13,18 @@ import msgspec
 import typer
 import yaml
 import zenoh
-from rich.console import Console
-from rich.table import Table
 
-from cli.options import DEFAULT_ROUTER, Robot, Router, bus_config
+from cli.console import Table, out
+from cli.options import DEFAULT_ROUTER, Robot, Router, join
 from common import codec
-from common.bus import Bus, schema_of
+from common.bus import schema_of
 from common.errors import DecodeError
 from common.topics import ROOT, TOPICS, robot_pattern
 
 __all__ = ["register", "resolve_key"]
+
+QUIET_S = 3.0
+"""How long ``echo`` waits for a first message before it says nothing publishes there, and what does."""
 
 
 def resolve_key(name: str, robot: str) -> str:
@@ -81,7 +84,7 @@ def topics(
     """List the keys that carry traffic, with type, count and rate."""
     tally = _Tally()
     pattern = f"{ROOT}/**" if robot == "*" else robot_pattern(robot)
-    with Bus(bus_config(router), robot if robot != "*" else "any", "cli") as bus:
+    with join(router, robot if robot != "*" else "any", "cli") as bus:
         bus.subscribe_raw(pattern, tally)
         time.sleep(duration)
     rows = tally.rows(duration)
@@ -91,7 +94,7 @@ def topics(
     table = Table("key", "type", "count", "rate (Hz)", "B/s", title=f"traffic over {duration:g} s")
     for row in rows:
         table.add_row(*(str(row[c]) for c in ("key", "type", "count", "rate_hz", "bytes_per_s")))
-    Console().print(table if rows else "no traffic seen")
+    out.print(table if rows else "no traffic seen")
 
 
 def _render(key: str, msg: msgspec.Struct, as_json: bool) -> str:
@@ -131,12 +134,30 @@ def echo(
             if count and printed >= count:
                 done.set()
 
-    with Bus(bus_config(router), robot, "cli") as bus:
+    with join(router, robot, "cli") as bus:
+        traffic = _Tally()
+        bus.subscribe_raw(f"{ROOT}/**", traffic)
         bus.subscribe_raw(key_expr, on_sample)
-        finished = done.wait(timeout or None)
+        quiet = min(QUIET_S, timeout) if timeout else QUIET_S
+        finished = done.wait(quiet)
+        if not finished and not printed:
+            print(_silence(key_expr, quiet, traffic), file=sys.stderr, flush=True)
+        if not finished:
+            finished = done.wait(timeout - quiet if timeout else None)
     if count and not finished:
         print(f"timed out after {timeout:g} s with {printed} of {count} messages", file=sys.stderr)
         raise typer.Exit(1)
+
+
+def _silence(key_expr: str, waited_s: float, traffic: _Tally) -> str:
+    """``nothing published on KEY in 3 s; ...``: the keys that do carry traffic closest to it."""
+    heard = sorted(traffic.count)
+    said = f"nothing published on {key_expr} in {waited_s:g} s (still listening)"
+    if not heard:
+        return f"{said}; nothing at all is published on {ROOT}/**: is the stack up (`rtamp status`)?"
+    close = difflib.get_close_matches(key_expr, heard, n=3, cutoff=0.5)
+    named = f"closest: {', '.join(close)}" if close else f"for example {', '.join(heard[:3])}"
+    return f"{said}; {len(heard)} keys carry traffic, {named} (`rtamp topics` lists them)"
 
 
 def register(app: typer.Typer) -> None:

@@ -1,15 +1,28 @@
-"""Options shared by every command that joins the bus."""
+"""Options shared by every command that joins the bus, and how such a command joins it."""
 
 from __future__ import annotations
 
+import errno
 import os
+import socket
+from pathlib import Path
 from typing import Annotated
 
 import typer
 
-from common.bus import BusConfig
+from common.bus import Bus, BusConfig
+from common.errors import BusError
 
-__all__ = ["DEFAULT_ROUTER", "Robot", "Router", "bus_config"]
+__all__ = [
+    "DEFAULT_ROUTER",
+    "Robot",
+    "Router",
+    "bus_config",
+    "join",
+    "listening",
+    "require_router",
+    "writable_file",
+]
 
 DEFAULT_ROUTER = os.environ.get("RTAMP_ROUTER", "tcp/127.0.0.1:7447")
 
@@ -20,5 +33,55 @@ Router = Annotated[
 Robot = Annotated[str, typer.Option("--robot", envvar="RTAMP_ROBOT", help="robot name (key segment).")]
 
 
+def writable_file(path: Path, option: str) -> Path:
+    """``path``, refused now (naming ``option``) when the file could not be written there: before the
+    work that would make it, not after."""
+    folder = path.parent
+    while not folder.exists() and folder != folder.parent:
+        folder = folder.parent
+    if path.is_dir() or not folder.is_dir() or not os.access(folder, os.W_OK):
+        why = "is a directory" if path.is_dir() else f"cannot be written ({folder} is no writable directory)"
+        raise typer.BadParameter(f"{path} {why}: choose another path", param_hint=option)
+    return path
+
+
 def bus_config(router: str) -> BusConfig:
     return BusConfig(router=router, connect_timeout_ms=3000)
+
+
+def listening(endpoint: str) -> bool | None:
+    """Whether something accepts connections on a ``tcp/host:port`` endpoint; None when that cannot be
+    told at once (another protocol, no answer within 0.2 s)."""
+    proto, _, address = endpoint.partition("/")
+    host, _, port = address.rpartition(":")
+    if proto != "tcp" or not port.isdigit():
+        return None
+    with socket.socket(socket.AF_INET6 if ":" in host else socket.AF_INET) as probe:
+        probe.settimeout(0.2)
+        try:
+            code = probe.connect_ex((host.strip("[]"), int(port)))
+        except OSError:  # a host name that does not resolve: zenoh says it better
+            return None
+    return True if code == 0 else False if code == errno.ECONNREFUSED else None
+
+
+_GET_ONE = (
+    "start a stack with `rtamp up`, or name a running stack's router with --router or RTAMP_ROUTER "
+    "(`rtamp status` shows it)"
+)
+
+
+def require_router(router: str) -> None:
+    """Refuse at once a router endpoint nothing listens on, saying how to get one."""
+    if listening(router) is False:
+        raise BusError(f"nothing listens at {router}: {_GET_ONE}")
+
+
+def join(router: str, robot: str, name: str) -> Bus:
+    """A client session on ``router`` as ``name``; when none can be opened (at once, when nothing
+    listens there), the error says how to get a router to talk to."""
+    require_router(router)
+    try:
+        return Bus(bus_config(router), robot, name)
+    except BusError as err:
+        raise BusError(f"{err}: {_GET_ONE}") from None

@@ -6,19 +6,20 @@ import os
 import signal
 import sys
 import threading
+import time
 from collections import Counter
 from pathlib import Path
 from typing import Annotated
 
 import typer
-from rich.console import Console
-from rich.table import Table
 
-from cli.options import DEFAULT_ROUTER, Robot, Router, bus_config
-from common.bus import Bus
+from cli.console import USAGE, Table, fail, out
+from cli.options import DEFAULT_ROUTER, Robot, Router, join, require_router, writable_file
 from common.recording import Recording, RecordingError, replay, topic_filter
+from common.recording.errors import NotARecording
 from common.recording.recover import recover, recovered_path
 from common.recording.replay import DEFAULT_EXCLUDE
+from common.recording.writing import being_written, state_of
 from common.runtime import main_for
 from services.recorder.service import RecorderService, default_directory
 
@@ -43,6 +44,7 @@ def record(
     robot: Robot = "sim",
 ) -> None:
     """Record everything the robot publishes until Ctrl-C (the stack's recorder does this too)."""
+    require_router(router)
     args = ["--router", router, "--robot", robot, "--set", f"directory={directory or default_directory()}"]
     if out:
         args += ["--set", f"file={out}"]
@@ -54,7 +56,7 @@ def record(
 def _open(path: Path) -> Recording:
     try:
         return Recording(path)
-    except RecordingError as err:
+    except NotARecording as err:
         raise typer.BadParameter(str(err), param_hint="FILE") from None
 
 
@@ -77,20 +79,17 @@ def replay_cmd(
     """Re-publish a recording onto the bus with its original timing (or faster)."""
     rec = _open(path)
     stop = threading.Event()
-    signal.signal(signal.SIGINT, lambda *_: stop.set())
-    signal.signal(signal.SIGTERM, lambda *_: stop.set())
-    with Bus(bus_config(router), robot or "replay", "replay") as bus:
-        sent = replay(
-            bus,
-            rec,
-            rate=rate,
-            select=topic_filter(
-                [glob for t in topics or () for glob in t.split(",") if glob],
-                DEFAULT_EXCLUDE if exclude is None else exclude,
-            ),
-            robot=robot or None,
-            stop=stop,
-        )
+    globs = [glob for t in topics or () for glob in t.split(",") if glob]
+    select = topic_filter(globs, DEFAULT_EXCLUDE if exclude is None else exclude)
+    with join(router, robot or "replay", "replay") as bus:
+        signal.signal(signal.SIGINT, lambda *_: stop.set())
+        signal.signal(signal.SIGTERM, lambda *_: stop.set())
+        sent = replay(bus, rec, rate=rate, select=select, robot=robot or None, stop=stop)
+    if not sent and not stop.is_set():
+        recorded = sorted({"/".join(r.key.split("/")[2:]) for r in rec.messages()})
+        asked = f"--topics {','.join(globs)}" if globs else "the recording"
+        why = f"no recorded topic matches {asked}; recorded: {', '.join(recorded) or 'none'}"
+        raise fail(f"nothing replayed: {why}", USAGE)
     _print_counts("replayed", sent, rec)
 
 
@@ -98,7 +97,7 @@ def _print_counts(title: str, counts: Counter[str], rec: Recording) -> None:
     table = Table("key", "messages", title=f"{title} {sum(counts.values())} messages from {rec.path}")
     for key, n in sorted(counts.items()):
         table.add_row(key, str(n))
-    Console().print(table)
+    out.print(table)
     if rec.truncated:
         print(
             f"{rec.path} ends early (the recorder was killed); read up to the last flush. "
@@ -121,27 +120,36 @@ def info(path: File) -> None:
     table = Table("key", "type", "messages", title=f"{rec.path}: {(last - first) / 1e9:.1f} s")
     for key, n in sorted(counts.items()):
         table.add_row(key, types[key], str(n))
-    Console().print(table)
+    out.print(table)
     for name, value in sorted(rec.metadata.items()):
         print(f"{name}: {value}")
-    if rec.truncated:
-        print("truncated: the recorder was killed; everything up to its last flush is here")
+    if rec.truncated and being_written(rec.path):
+        print("being written: a recorder is still writing it; this is what it had flushed so far")
+    elif rec.truncated:
+        print("cut short: its recorder was killed; everything up to its last flush is here")
         print(f"`rtamp log recover {rec.path}` writes a complete copy Foxglove can seek in")
 
 
 @recording_app.command("list")
 def list_recordings(
     directory: Annotated[
-        Path | None, typer.Argument(help="where recordings are [default: $RTAMP_RUN_DIR/recordings]")
+        Path | None,
+        typer.Argument(help="where to look, folders below included [default: $RTAMP_RUN_DIR or runs]"),
     ] = None,
 ) -> None:
-    """The recordings in a directory, newest first."""
-    directory = directory or Path(default_directory())
-    files = sorted(directory.glob("*.mcap"), key=os.path.getmtime, reverse=True)
-    table = Table("file", "MiB", title=str(directory))
+    """Every recording under a directory (stacks', scenarios', campaigns', demos'), newest first: when it
+    was last written, its size, whether it is complete, and its path."""
+    directory = directory or Path(os.environ.get("RTAMP_RUN_DIR", "runs"))
+    if not directory.is_dir():
+        raise fail(f"{directory} is not a directory; `rtamp recording list DIR` looks under DIR", USAGE)
+    files = sorted(directory.rglob("*.mcap"), key=os.path.getmtime, reverse=True)
+    if not files:
+        print(f"no recordings under {directory}")
+        return
     for f in files:
-        table.add_row(f.name, f"{f.stat().st_size / 2**20:.2f}")
-    Console().print(table if files else f"no recordings in {directory}")
+        when = time.strftime("%Y-%m-%d %H:%M", time.localtime(f.stat().st_mtime))
+        print(f"{when}  {f.stat().st_size / 2**20:8.2f} MiB  {state_of(f):13}  {f}")
+    print(f"{len(files)} recording{'s' if len(files) != 1 else ''} under {directory}")
 
 
 @log_app.command("recover")
@@ -153,7 +161,7 @@ def recover_cmd(
     force: Annotated[bool, typer.Option("--force", help="overwrite the output if it exists")] = False,
 ) -> None:
     """Write a complete copy of a recording a killed recorder left without its summary."""
-    target = out or recovered_path(path)
+    target = writable_file(out or recovered_path(path), "--out")
     if target.exists() and not force:
         raise typer.BadParameter(f"{target} exists; --force overwrites it", param_hint="--out")
     try:

@@ -8,9 +8,8 @@ from pathlib import Path
 from typing import Annotated
 
 import typer
-from rich.console import Console
-from rich.table import Table
 
+from cli.console import Table, out, refuse
 from services.reactivity.errors import RtFileError
 from services.reactivity.library import BUILTIN_DIR, Library, Rt, load_library
 from services.reactivity.parameters import levels, resolve
@@ -34,8 +33,7 @@ def _load(dirs: list[Path] | None, builtin: bool) -> Library:
     try:
         return load_library(chosen)
     except RtFileError as err:
-        typer.echo(f"error: {err}", err=True)
-        raise typer.Exit(2) from None
+        raise refuse(str(err)) from None
 
 
 @rt_app.command("check")
@@ -61,20 +59,25 @@ def list_(
     builtin: Builtin = True,
     as_json: Annotated[bool, typer.Option("--json", help="print JSON")] = False,
 ) -> None:
-    """The RTs that load: activation, monitoring function and state, ladders, file."""
+    """The RTs that load, each with its activation, monitoring function and state, ladders and file (a
+    block per RT, so nothing is cut short at any width)."""
     library = _load(dirs, builtin)
     rows = [_row(rt) for rt in sorted(library.rts.values(), key=lambda r: r.name)]
     if as_json:
         sys.stdout.write(json.dumps(rows, indent=2) + "\n")
     else:
-        table = Table(
-            "name", "activation", "monitoring", "trigger", "timeout", "file", title="Reaction Templates"
-        )
         for r in rows:
             timeout = _ladder(r["timeout"]) + (f" ({r['timeout_s']:g} s)" if r["timeout_s"] else "")
-            monitoring = f"{r['function']}: {r['state']}"
-            table.add_row(r["name"], r["activation"], monitoring, _ladder(r["trigger"]), timeout, r["file"])
-        Console().print(table)
+            print(r["name"])
+            fields = {
+                "activation": r["activation"],
+                "monitoring": f"{r['function']}: {r['state']}",
+                "trigger": _ladder(r["trigger"]),
+                "timeout": timeout,
+                "file": r["file"],
+            }
+            for field, value in fields.items():
+                print(f"  {field:<11} {value}")
     for err in library.errors:
         typer.echo(f"error: {err}", err=True)
 
@@ -127,8 +130,7 @@ def explain(
     rt = library.rts.get(name)
     if rt is None:
         known = ", ".join(sorted(library.rts)) or "none"
-        typer.echo(f"error: no RT {name!r}; loaded: {known}", err=True)
-        raise typer.Exit(1)
+        raise refuse(f"no RT {name!r}; loaded: {known} (`rtamp rt list` shows them)")
     args, binding = _pairs(arg or [], "--arg"), _pairs(bind or [], "--bind")
     params = rt.template.parameters
     resolved = resolve(rt.function.parameters(), params, action, args, binding)
@@ -137,15 +139,15 @@ def explain(
         for lv in levels(params, action, args, binding)
     ]
     if as_json:
-        out = {"rt": name, "action": action, "args": args, "bindings": binding, "level": resolved.level}
-        out |= {"levels": applied, "parameters": resolved.values, "sources": resolved.sources}
-        sys.stdout.write(json.dumps(out, indent=2) + "\n")
+        doc = {"rt": name, "action": action, "args": args, "bindings": binding, "level": resolved.level}
+        doc |= {"levels": applied, "parameters": resolved.values, "sources": resolved.sources}
+        sys.stdout.write(json.dumps(doc, indent=2) + "\n")
         return
     table = Table("parameter", "value", "from", "meaning", title=f"{name} during {action}({_show(args)})")
     specs = rt.function.parameters()
     for key, value in resolved.values.items():
         table.add_row(key, f"{value:g}", resolved.sources[key], specs[key].doc if key in specs else "")
-    Console().print(table)
+    out.print(table)
     typer.echo(f"levels that apply, least specific first: {', '.join(applied)}")
     typer.echo(f"most specific level in effect: {resolved.level}")
 

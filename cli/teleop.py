@@ -22,7 +22,7 @@ from typing import Annotated, Literal
 
 import typer
 
-from cli.options import DEFAULT_ROUTER, Robot, Router, bus_config
+from cli.options import DEFAULT_ROUTER, Robot, Router, join
 from common.bus import Bus
 from common.messages import Health, OperatorAnswer, OperatorRequest, PlanEvent, StepEvent
 from common.topics import OPERATOR_ANSWER, OPERATOR_REQUEST, PLAN_EVENT, STEP_EVENT, health_topic
@@ -140,7 +140,7 @@ def _answer(
     decision: Decision, router: str, robot: str, request_id: str, operator: str, timeout: float
 ) -> None:
     operator = operator or _login()
-    with Bus(bus_config(router), robot, "cli") as bus:
+    with join(router, robot, "cli") as bus:
         pending = _find(bus, robot, router, request_id, timeout)
         tried = f"; tried {', '.join(pending.tried)}" if pending.tried else ""
         print(f"pending {pending.request_id}: {pending.what_failed} ({_where(pending)}{tried})")

@@ -1,4 +1,4 @@
-"""``rtamp twin``: look at the twin's scenes without starting a stack."""
+"""``rtamp scene list`` and ``rtamp twin snapshot``: the twin's scenes, without starting a stack."""
 
 from __future__ import annotations
 
@@ -6,10 +6,28 @@ from pathlib import Path
 from typing import Annotated
 
 import typer
+from rich import box
+
+from cli.console import Table, out
 
 __all__ = ["register"]
 
 twin_app = typer.Typer(help="The digital twin's scenes.", no_args_is_help=True)
+scene_app = typer.Typer(
+    help="The twin's scenes: what `rtamp up --scene` and a scenario's `scene` name.", no_args_is_help=True
+)
+
+
+@scene_app.command("list")
+def list_scenes() -> None:
+    """Every scene with the goal it asks for and its objects (`rtamp up --scene NAME` runs one)."""
+    from services.twin.scenes import SCENES, build_scene
+
+    table = Table("scene", "goal", "objects", box=box.SIMPLE_HEAD)
+    for name in SCENES:
+        scene = build_scene(name, 0, None)
+        table.add_row(name, ", ".join(map(str, scene.goal)), ", ".join(scene.objects))
+    out.print(table)
 
 
 @twin_app.command("snapshot")
@@ -24,10 +42,12 @@ def snapshot(
     """Render a scene offscreen (MuJoCo EGL) after letting it settle, and save a PNG."""
     from matplotlib import image
 
+    from cli.options import writable_file
     from common.errors import RtampError
     from services.twin.render import render
     from services.twin.sim import Sim
 
+    writable_file(out, "--out")
     try:
         sim = Sim(scene, seed)
     except RtampError as err:
@@ -39,3 +59,4 @@ def snapshot(
 
 def register(app: typer.Typer) -> None:
     app.add_typer(twin_app, name="twin")
+    app.add_typer(scene_app, name="scene")

@@ -14,6 +14,7 @@ import yaml
 
 from common.bus import BusConfig
 from common.errors import ConfigError
+from common.yamlfile import read_text
 
 __all__ = ["ServiceConfig", "load_config", "parse_override"]
 
@@ -61,9 +62,11 @@ def load_config(type_: type[C], path: str | Path | None = None, overrides: list[
     if path is not None:
         where = str(path)
         try:
-            loaded = yaml.safe_load(Path(path).read_text())
+            loaded = yaml.safe_load(read_text(Path(path)))
         except OSError as err:
             raise ConfigError(f"cannot read config {path}: {err.strerror}") from None
+        except ValueError as err:
+            raise ConfigError(f"{path}: {err}") from None
         except yaml.YAMLError as err:
             raise ConfigError(f"{path}: not valid YAML: {err}") from None
         if loaded is not None and not isinstance(loaded, dict):

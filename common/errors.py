@@ -8,6 +8,7 @@ __all__ = [
     "BusError",
     "ConfigError",
     "DecodeError",
+    "InputError",
     "KeyError_",
     "RtampError",
     "UnknownTypeError",
@@ -18,7 +19,12 @@ class RtampError(Exception):
     """Root of every error raised on purpose by reactive-tamp."""
 
 
-class ConfigError(RtampError):
+class InputError(RtampError):
+    """What a user handed in (a file, a name, a value) is not what was asked for: a usage error, which
+    the command line exits with status 2 for, where other errors happen at run time (status 1)."""
+
+
+class ConfigError(InputError):
     """A configuration file or value is invalid; the message names the field."""
 
 

@@ -24,12 +24,25 @@ import yaml
 
 from common.errors import ConfigError
 
-__all__ = ["FieldError", "FieldPath", "FileError", "YamlDoc", "convert", "line_of", "show"]
+__all__ = ["FieldError", "FieldPath", "FileError", "YamlDoc", "convert", "line_of", "read_text", "show"]
 
 S = TypeVar("S", bound=msgspec.Struct)
 
 FieldPath = tuple[str | int, ...]
 """A field of a file: ``("parameters", "actions", "pour", "args", 0)``."""
+
+
+def read_text(path: Path) -> str:
+    """The text of a file a person wrote. Raises :class:`OSError` when it cannot be read, and
+    :class:`ValueError` saying why when it is not text (NUL bytes, or not UTF-8: a binary file given by
+    mistake), so a YAML reader never sees one."""
+    data = path.read_bytes()
+    if b"\0" in data:
+        raise ValueError(f"not a text file (a NUL byte at offset {data.index(0)}): is it the file you meant?")
+    try:
+        return data.decode("utf-8")
+    except UnicodeDecodeError as err:
+        raise ValueError(f"not UTF-8 text (byte 0x{data[err.start]:02x} at offset {err.start})") from None
 
 
 def show(path: FieldPath) -> str:
@@ -290,9 +303,11 @@ class YamlDoc:
         self.path = Path(path)
         self.error = error
         try:
-            text = self.path.read_text()
+            text = read_text(self.path)
         except OSError as err:
             raise error(str(self.path), 0, "", f"cannot read: {err.strerror}") from None
+        except ValueError as err:
+            raise error(str(self.path), 0, "", str(err)) from None
         try:
             loader = yaml.SafeLoader(text)
             try:

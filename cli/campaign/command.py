@@ -25,10 +25,10 @@ from typing import TYPE_CHECKING, Annotated, Any
 
 import typer
 from rich.console import Console
+from rich.markup import escape
 from rich.progress import Progress
-from rich.table import Table
 
-from cli.console import NO_STACK, err, progress, refuse
+from cli.console import NO_STACK, Table, out, print_error, print_warning, progress, refuse
 from cli.options import Robot
 from common.errors import ConfigError
 
@@ -42,7 +42,6 @@ __all__ = ["DEFAULT_EPISODES", "campaign", "register"]
 DEFAULT_EPISODES = 2
 DEFAULT_ROOT = Path("runs/campaign")
 
-out = Console()
 
 
 def _names(values: list[str]) -> list[str]:
@@ -101,8 +100,9 @@ def _line(record: Record) -> str:
     """One finished episode, as the progress log shows it."""
     r = record.result
     mark = "[green]ok[/green]    " if r.success else "[red]failed[/red]"
-    why = "" if r.success else f" [dim]plan {r.plan.end or '-'}{'; ' + r.errors[0] if r.errors else ''}[/dim]"
-    return f"{mark} {record.key}  {r.sim_s:.1f} s sim, {r.wall_s:.1f} s wall{why}"
+    first_error = f"; {r.errors[0]}" if r.errors else ""
+    why = "" if r.success else f" [dim]plan {escape(r.plan.end or '-')}{escape(first_error)}[/dim]"
+    return f"{mark} {escape(str(record.key))}  {r.sim_s:.1f} s sim, {r.wall_s:.1f} s wall{why}"
 
 
 def _run(
@@ -196,7 +196,7 @@ def campaign(
         raise refuse(str(error)) from None
     with store:
         for warning in store.warnings:
-            err.print(f"[yellow]warning:[/yellow] {warning}")
+            print_warning(warning)
         planned = plan(loaded, settings.modes, episodes=episodes, controls=controls, seed=seed)
         done = store.done
         pending = [e for e in planned if e.key not in done]
@@ -207,7 +207,7 @@ def campaign(
     else:
         _show(summary)
     for failure in failures:
-        err.print(f"[red]error:[/red] {failure}")
+        print_error(str(failure))
     if failures:
         raise typer.Exit(NO_STACK)
 

@@ -11,10 +11,8 @@ from pathlib import Path
 from typing import Annotated, Any
 
 import typer
-from rich.console import Console
-from rich.table import Table
 
-from cli.console import progress, refuse
+from cli.console import Table, out, progress, refuse
 from cli.detector.collect import DEFAULT_DATA, DEFAULT_DEMOS
 from cli.detector.evaluate.command import evaluate
 from cli.detector.train import train
@@ -24,7 +22,6 @@ __all__ = ["detector_app", "register"]
 detector_app = typer.Typer(
     help="The learned failure detector: its data (collect, demos), its models.", no_args_is_help=True
 )
-out = Console()
 
 
 def _size_mb(directory: Path) -> float:

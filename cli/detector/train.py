@@ -15,10 +15,8 @@ from pathlib import Path
 from typing import Annotated, Any
 
 import typer
-from rich.console import Console
-from rich.table import Table
 
-from cli.console import progress, refuse
+from cli.console import Table, out, progress, refuse
 from cli.detector.collect import DEFAULT_DATA, DEFAULT_DEMOS
 from services.detector.paths import MODEL_DIR
 
@@ -33,7 +31,6 @@ STAGE_TITLES = {
     "executions": "fine-tuning (executions)",
     "scratch": "from scratch",
 }
-out = Console()
 
 
 def _has_data(directory: Path) -> bool:

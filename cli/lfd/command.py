@@ -25,7 +25,7 @@ from typing import Annotated
 
 import typer
 
-from cli.console import NO_STACK, err, refuse
+from cli.console import NO_STACK, fail, refuse
 from common.errors import BusError, RtampError
 from services.detector.paths import DEFAULT_DEMOS, MODEL_DIR
 
@@ -77,8 +77,7 @@ def run(
     try:
         result = run_lfd(learned, seed, router, robot, run_dir, log, verdicts, model)
     except (BusError, RtampError) as error:
-        err.print(f"[red]error:[/red] {error}", markup=True)
-        raise typer.Exit(NO_STACK) from None
+        raise fail(str(error), NO_STACK) from None
     summary = summary_of(learned, result, log)
     if as_json:
         sys.stdout.write(json.dumps(summary) + "\n")

@@ -13,14 +13,11 @@ import time
 from pathlib import Path
 from typing import Any
 
-from rich.console import Console
-from rich.table import Table
-
-from cli.console import err
+from cli.console import Table, err, out, print_error
 from cli.detector.collect.store import load_demos
 from cli.lfd.episode import LfdEpisode
 from cli.lfd.trials import new_task
-from cli.options import bus_config
+from cli.options import join
 from cli.run import lockstep_settings, own_stack, publish_all, recording
 from common.bus import Bus
 from common.errors import RtampError
@@ -52,7 +49,6 @@ VERDICT_SETTINGS = {"ignore": [], "wait": ["verdicts=wait"]}
 action's final verdict and stop the task on a negative one."""
 
 
-out = Console()
 
 
 def learned_from(demos_dir: Path, *, segments: str = "model", model: Path = MODEL_DIR) -> LearnedTask:
@@ -108,7 +104,7 @@ def run_lfd(
     episode = LfdEpisode(learned, task, Kinematics(load_robot(learned.robot)), robot=robot)
     if router:
         err.print(f"note: the detector at {router} judges with the model it was started with, not --model")
-        with Bus(bus_config(router), robot, "lfd") as bus, recording(bus, log):
+        with join(router, robot, "lfd") as bus, recording(bus, log):
             _drive(bus, episode, 600.0)
         return episode.result()
     settings = {
@@ -116,7 +112,7 @@ def run_lfd(
         "executor": ["mode=open_loop", *VERDICT_SETTINGS[verdicts]],
         "detector": [f"model_dir={model.resolve()}"],
     }
-    with own_stack(run_dir, robot, settings, quiet=True) as own, Bus(bus_config(own), robot, "lfd") as bus:
+    with own_stack(run_dir, robot, settings, quiet=True) as own, join(own, robot, "lfd") as bus:
         _drive(bus, episode, 600.0)
     return episode.result()
 
@@ -150,7 +146,7 @@ def summary_of(learned: LearnedTask, result: dict[str, Any], log: Path) -> dict[
 
 def show(summary: dict[str, Any]) -> None:
     """The table of ``rtamp lfd run``: each learned action's fit and verdict, then the run."""
-    ok = "[green]success[/green]" if summary["success"] else "[red]failure[/red]"
+    ok = "success" if summary["success"] else "failure"
     title = f"lfd: {' -> '.join(summary['sequence'])} ({summary['used']} of {summary['demos']} demos): {ok}"
     table = Table(
         "action", "arm", "DMP fit (mrad RMS)", "demos", "verdict", title=title, title_justify="left"
@@ -166,5 +162,5 @@ def show(summary: dict[str, Any]) -> None:
     why = f" ({plan['reason']})" if plan["reason"] else ""
     out.print(f"plan: {plan['end'] or '-'}{why} after {summary['sim_s']:.2f} s of sim time")
     for e in summary["errors"]:
-        out.print(f"[red]error:[/red] {e}")
-    out.print(f"log: {summary['log'] or '-'}")
+        print_error(e)
+    print(f"log: {summary['log'] or '-'}")

@@ -72,7 +72,7 @@ def test_explain_matches_bindings_and_prints_a_table():
 
 def test_explain_of_an_unknown_rt_lists_the_loaded_ones():
     done = rtamp("explain", "in_hands", "--action", "pour")
-    assert done.exit_code == 1 and "loaded: disconnect, estop, in_hand, object_localization" in done.output
+    assert done.exit_code == 2 and "loaded: disconnect, estop, in_hand, object_localization" in done.output
 
 
 def test_schema_validates_the_shipped_rts_and_refuses_a_typo():

@@ -2,7 +2,7 @@
 
 After the seed's two heuristics for diversity (supplementary 1.1): random object placements, and
 different combinations of actions. Each scene family draws its objects' positions within what the arms
-reach (ARCHITECTURE §8: x 0.2-0.45 m, |y| <= 0.4 m at table height; the pour template works from the
+reach (docs/architecture.md §8: x 0.2-0.45 m, |y| <= 0.4 m at table height; the pour template works from the
 right) and one of a few goals, so the one planning domain produces its different plans:
 
 - ``coaster``: the bottle on either side, the coaster on its side or across; ``on(bottle, coaster)``

@@ -11,10 +11,8 @@ from pathlib import Path
 from typing import Annotated, Any
 
 import typer
-from rich.console import Console
-from rich.table import Table
 
-from cli.console import err, progress, refuse
+from cli.console import Table, err, out, progress, refuse
 from cli.detector.collect import DEFAULT_DEMOS
 from cli.detector.evaluate import DEFAULT_TEST
 from services.detector.paths import MODEL_DIR
@@ -33,7 +31,6 @@ ROWS = {
     "n": "n(fail)",
 }
 """The metrics' short names: eight labels and ``all`` fit 80 columns."""
-out = Console()
 
 
 def _cell(row: dict[str, Any], key: str) -> str:
