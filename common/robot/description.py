@@ -3,7 +3,7 @@
 The vendor MJCF is loaded fresh for every :meth:`RobotDescription.spec`, and the
 physics the vendor leaves out is added here, once: gravity compensation (the
 vendor model has none: its hand sags 5 mm in 1 s at home_q), the servo gains and force
-limits measured in ARCHITECTURE.md §8, the friction cone and step that grasping
+limits measured in docs/architecture.md §8, the friction cone and step that grasping
 needs, and a grasp-centre site between the fingertips (the vendor's
 ``*_ee_control_point`` sits at the wrist flange, 16 cm behind the pads).
 """
@@ -210,7 +210,7 @@ def _openarm_arm(side: str, sign: float) -> ArmInfo:
     )
 
 
-# ARCHITECTURE.md §8: joints 1-2 kp 230 ±40 N·m, 3-4 kp 190 ±27 N·m, 5-7 kp 30 ±7 N·m; kv as the vendor's.
+# docs/architecture.md §8: joints 1-2 kp 230 ±40 N·m, 3-4 kp 190 ±27 N·m, 5-7 kp 30 ±7 N·m; kv as the vendor's.
 _OPENARM_ARM_SERVOS = (
     ServoGains(230.0, 2.7, 40.0),
     ServoGains(230.0, 2.7, 40.0),

@@ -6,7 +6,7 @@ world to the planner (:meth:`SceneObject.describe`), so what the planner
 collides against is what MuJoCo simulates.
 
 World frame: the robot's arm origin is the world origin (x forward, z up), so
-the reach figures of ARCHITECTURE §8 apply unchanged; the table top is
+the reach figures of docs/architecture.md §8 apply unchanged; the table top is
 :data:`TABLE_TOP_Z` below it. Every object's frame is at the centre of its
 bounding box.
 """
@@ -52,7 +52,7 @@ IDENTITY: QuatT = (1.0, 0.0, 0.0, 0.0)
 ROBOT_BASE = Pose()
 """The robot root sits at the world origin."""
 TABLE_TOP_Z = -0.335
-"""Table top height relative to the arm origin (ARCHITECTURE §8)."""
+"""Table top height relative to the arm origin (docs/architecture.md §8)."""
 FLOOR_Z = TABLE_TOP_Z - 0.70
 TIMESTEP_S = 0.002
 
@@ -224,7 +224,7 @@ SceneBuilder = Callable[[int, RobotDescription | None], Scene]
 
 
 def new_spec(name: str, *, solver: mujoco.mjtSolver = mujoco.mjtSolver.mjSOL_NEWTON) -> mujoco.MjSpec:
-    """An empty world with the options grasping needs (ARCHITECTURE §8), a floor, a light and the table."""
+    """An empty world with the options grasping needs (docs/architecture.md §8), a floor, a light and the table."""
     spec = mujoco.MjSpec()
     spec.modelname = name
     spec.option.timestep = TIMESTEP_S

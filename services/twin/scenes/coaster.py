@@ -3,7 +3,7 @@
 As in the paper's second task. The bottle starts on the right (the right arm
 grasps it); in ``coaster`` the coaster is also on the right, in
 ``coaster_handover`` it is far to the left, beyond the right arm's reach
-(about 0.59 m from the shoulder, ARCHITECTURE §8) but easy for the left arm,
+(about 0.59 m from the shoulder, docs/architecture.md §8) but easy for the left arm,
 so the bottle must change hands around x 0.3-0.4, y 0. The seed jitters both
 start positions by up to :data:`JITTER_M`.
 """

@@ -2,7 +2,7 @@
 
 As in the paper's first task: the robot picks up the container and pours its
 granulate through the opening of the Smart Payload Unit. Sizes follow what
-worked with OpenArm (ARCHITECTURE §8): a 58 mm cup with 50 granules of 5 mm
+worked with OpenArm (docs/architecture.md §8): a 58 mm cup with 50 granules of 5 mm
 radius; both objects within the right arm's reach. The seed places the
 granules (a jittered, rotated lattice filled layer by layer from the bottom);
 they settle within :data:`SETTLE_S`, before an episode's time 0.
