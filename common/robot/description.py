@@ -210,7 +210,7 @@ def _openarm_arm(side: str, sign: float) -> ArmInfo:
     )
 
 
-# docs/architecture.md §8: joints 1-2 kp 230 ±40 N·m, 3-4 kp 190 ±27 N·m, 5-7 kp 30 ±7 N·m; kv as the vendor's.
+# docs/architecture.md §8: joints 1-2 kp 230 ±40 N·m, 3-4 kp 190 ±27 N·m, 5-7 kp 30 ±7 N·m; vendor kv.
 _OPENARM_ARM_SERVOS = (
     ServoGains(230.0, 2.7, 40.0),
     ServoGains(230.0, 2.7, 40.0),

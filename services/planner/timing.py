@@ -83,8 +83,9 @@ class Limits:
 
 
 DEFAULT_LIMITS = Limits(velocity=(1.0,) * 7, acceleration=(2.0,) * 4 + (3.0,) * 3)
-"""OpenArm arm joints 1-4 and 5-7: moderate, as the wrist servos lag in fast moves (docs/architecture.md §8); 1 rad/s
-is also 0.01 rad per 100 Hz control period, the most the executor may change a command in one period."""
+"""OpenArm arm joints 1-4 and 5-7: moderate, as the wrist servos lag in fast moves (docs/architecture.md
+§8); 1 rad/s is also 0.01 rad per 100 Hz control period, the most the executor may change a command in one
+period."""
 
 
 def time_parameterise(

@@ -224,7 +224,7 @@ SceneBuilder = Callable[[int, RobotDescription | None], Scene]
 
 
 def new_spec(name: str, *, solver: mujoco.mjtSolver = mujoco.mjtSolver.mjSOL_NEWTON) -> mujoco.MjSpec:
-    """An empty world with the options grasping needs (docs/architecture.md §8), a floor, a light and the table."""
+    """An empty world with the options grasping needs (docs/architecture.md §8), floor, light and table."""
     spec = mujoco.MjSpec()
     spec.modelname = name
     spec.option.timestep = TIMESTEP_S

@@ -89,7 +89,7 @@ def test_objects_stay_where_they_start(name):
 
 
 def test_objects_are_within_reach_and_on_the_table():
-    """docs/architecture.md §8: objects belong in x 0.2-0.45 m, |y| <= 0.4 m, on a table 0.335 m below the arms."""
+    """docs/architecture.md §8: objects belong in x 0.2-0.45 m, |y| <= 0.4 m, on a table 0.335 m below."""
     for name in EXPECTED:
         scene = build_scene(name, 0, None)
         for obj in scene.movable:
