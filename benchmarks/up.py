@@ -3,7 +3,7 @@
 Every start is :func:`cli.stack.bring_up` of the shipped graph on a private port and run directory (the
 real stack: supervisord, the router, every service), then the stack is stopped. Figures:
 
-- ``warm``: the starts after a first one (the OS holds the libraries in its page cache), median and p99;
+- ``warm``: starts after another one (the OS holds the libraries in its page cache), median and p99;
 - ``cold``: starts right after the page cache has been emptied of every file of the interpreter, its
   packages and the repository (``posix_fadvise(DONTNEED)``: what a reboot leaves; the byte code pip and
   earlier starts compiled stays, as it does on disk);
@@ -13,8 +13,8 @@ real stack: supervisord, the router, every service), then the stack is stopped. 
   the warm start to it.
 
 Targets (on an idle 2-core machine): the whole stack ready in at most 3 s warm and 5 s cold, each
-service in at most 3 s. ``busy`` runs that many busy CPU loops throughout, to show the default budget
-of ``rtamp up`` holding on a loaded machine.
+service in at most 3 s; and every start within ``rtamp up``'s default budget. ``busy`` runs that many
+busy CPU loops throughout, to show that budget holding on a loaded machine.
 """
 
 from __future__ import annotations
@@ -106,18 +106,20 @@ def _verdict(value: float, target: float) -> str:
 
 
 def run(*, starts: int = 5, cold_starts: int = 2, busy: int = 0) -> dict[str, dict[str, Any]]:
-    """The figures (see the module docstring); ``starts`` warm starts after one unmeasured first."""
+    """The figures (see the module docstring): the cold starts first, then ``starts`` warm ones (after
+    one unmeasured start when there is no cold one), then as many of the baseline."""
     roots = sorted({Path(sys.prefix), Path(sys.base_prefix), ROOT})
     load_before = os.getloadavg()[0]
     with tempfile.TemporaryDirectory(prefix="rtamp-bench-up-") as tmp, _busy_loops(busy):
         work = Path(tmp)
-        _start(work)  # the first start warms the page cache for the warm ones
-        warm = [_start(work) for _ in range(starts)]
-        baseline = [_start(work, _idle_swaps()) for _ in range(starts)]
         cold = []
         for _ in range(cold_starts):
             evict_page_cache(roots)
             cold.append(_start(work))
+        if not cold:
+            _start(work)  # a first start fills the page cache for the warm ones
+        warm = [_start(work) for _ in range(starts)]
+        baseline = [_start(work, _idle_swaps()) for _ in range(starts)]
     base = _summary(baseline)
     figures: dict[str, dict[str, Any]] = {"warm": _summary(warm, "warm"), "baseline_idle_services": base}
     figures["warm"]["ratio_to_baseline"] = figures["warm"]["median_s"] / base["median_s"]
@@ -131,6 +133,12 @@ def run(*, starts: int = 5, cold_starts: int = 2, busy: int = 0) -> dict[str, di
         "slowest": slowest,
         "target_s": TARGETS_S["service"],
         "result": _verdict(services[slowest], TARGETS_S["service"]),
+    }
+    slowest_start = max(start["stack_s"] for start in warm + cold)
+    figures["budget"] = {
+        "default_s": DEFAULT_BUDGET_S,
+        "slowest_start_s": slowest_start,
+        "result": _verdict(slowest_start, DEFAULT_BUDGET_S),
     }
     figures["conditions"] = {
         "cpus": os.cpu_count() or 0,

@@ -397,35 +397,26 @@ def show(result: RunResult) -> None:
         table.add_row("error", Text(e, style="red"))
     table.add_row("time", f"{result.sim_s:.2f} s sim, {result.wall_s:.1f} s wall")
     out.print(table)
-    if result.latency:
-        out.print(_latency_table(result))
+    for line in _latency_lines(result):
+        print(line)
     for name, path in [("log", result.log or "-"), *(("plot", p) for p in result.plots)]:
         print(f"{name}: {path}")
 
 
-def _latency_table(result: RunResult) -> Table:
-    table = Table(
-        title="latency: first violating sample -> trigger (detection), injection -> trigger, "
-        "trigger -> updated plan executing (reaction)",
-        title_justify="left",
-    )
-    columns = ("perturbation", "rt", "policy", "detection sim", "wall", "injection sim", "wall")
-    for column in (*columns, "reaction sim", "wall", "by"):
-        table.add_column(column)
+def _latency_lines(result: RunResult) -> list[str]:
+    """A block per perturbation: its first trigger's three latencies, sim and wall (lines, not a table:
+    they read whole at any width)."""
+    lines = []
     for lat in result.latency:
-        table.add_row(
-            lat.perturbation,
-            lat.rt or "-",
-            lat.policy or "-",
-            _s(lat.detection_sim_s),
-            _s(lat.detection_wall_s),
-            _s(lat.injection_sim_s),
-            _s(lat.injection_wall_s),
-            _s(lat.reaction_sim_s),
-            _s(lat.reaction_wall_s),
-            lat.reacted_by or "-",
-        )
-    return table
+        by = f", ended by {lat.reacted_by}" if lat.reacted_by else ""
+        lines.append(f"latency of {lat.perturbation} ({lat.rt or '-'}, {lat.policy or '-'}{by}):")
+        for what, sim_s, wall_s in (
+            ("detection, first violating sample -> trigger", lat.detection_sim_s, lat.detection_wall_s),
+            ("injection -> trigger", lat.injection_sim_s, lat.injection_wall_s),
+            ("reaction, trigger -> updated plan executing", lat.reaction_sim_s, lat.reaction_wall_s),
+        ):
+            lines.append(f"  {what:<46} {_s(sim_s)} sim, {_s(wall_s)} wall")
+    return lines
 
 
 # -- rtamp scenario list|check|schema ---------------------------------------------------------------

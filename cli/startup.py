@@ -135,10 +135,19 @@ def wait_ready(
             if not startup.waiting():
                 return startup
             if now > deadline:
-                name = startup.waiting()[0]
-                raise NotUp(name, f"{startup.describe(name)} after {timeout:g} s (--timeout)")
+                raise _timed_out(startup, timeout)
             show(startup.still_starting(now))
             time.sleep(_POLL_S)
+
+
+def _timed_out(startup: Startup, timeout: float) -> NotUp:
+    """Named first: a process that never got on the bus, before one that is still starting (slow, not
+    stuck); the others still waiting are listed after it."""
+    name, *others = sorted(startup.waiting(), key=lambda n: n in startup.health)
+    why = f"{startup.describe(name)} after {timeout:g} s (--timeout)"
+    if others:
+        why += "; still waiting too: " + ", ".join(f"{n} {startup.describe(n)}" for n in others)
+    return NotUp(name, why)
 
 
 def _raise_if_exited(stack: StackDir, startup: Startup) -> None:

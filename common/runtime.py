@@ -23,6 +23,7 @@ from __future__ import annotations
 import argparse
 import contextlib
 import faulthandler
+import functools
 import logging
 import os
 import signal
@@ -30,7 +31,6 @@ import sys
 import threading
 import time
 from collections.abc import Sequence
-from importlib.metadata import PackageNotFoundError, version
 from typing import ClassVar, Generic, Literal, TypeVar
 
 from common.bus import Bus, Publisher
@@ -61,7 +61,12 @@ def process_age_s() -> float:
 _IMPORTED = time.monotonic()
 
 
+@functools.cache
 def software_version() -> str:
+    """This package's version, read once: every health message carries it. ``importlib.metadata`` is
+    imported here, not at the top, since every process pays its import at start otherwise."""
+    from importlib.metadata import PackageNotFoundError, version
+
     try:
         return version("reactive-tamp")
     except PackageNotFoundError:

@@ -15,9 +15,13 @@ from typer.testing import CliRunner
 from cli.console import Table, print_error
 from cli.main import app
 from cli.run import show
-from cli.scenario.result import PlanEnd, Reactions, RunResult
+from cli.scenario.result import Latency, PlanEnd, Reactions, RunResult
 
 runner = CliRunner()
+LATENCY = Latency(
+    "release force [20, 45] N", rt="disconnect", policy="step.complete", detection_sim_s=0.02,
+    detection_wall_s=0.013, reacted_by="step a1.pull finished",
+)  # fmt: skip
 LONG_PATH = "/home/someone/robot-experiments/2026/december/pour-with-an-offset/recordings/run-0001.mcap"
 
 
@@ -57,7 +61,8 @@ def test_a_runs_log_and_plots_are_printed_whole_on_lines_of_their_own(capsys, mo
     result = RunResult(
         scenario="pour", file="pour.yaml", mode="reactive", seed=0, success=False, outcome={"fraction": 0.5},
         criteria=[], plan=PlanEnd(end="failed", reason="a reason [with brackets]"), reactions=Reactions(),
-        latency=[], perturbations=[], expected={}, errors=["the twin said [no]"], sim_s=1.0, wall_s=2.0,
+        latency=[LATENCY],
+        perturbations=[], expected={}, errors=["the twin said [no]"], sim_s=1.0, wall_s=2.0,
         log=LONG_PATH, plots=[LONG_PATH.replace(".mcap", "-trajectory.png")],
     )  # fmt: skip
     show(result)
@@ -66,3 +71,7 @@ def test_a_runs_log_and_plots_are_printed_whole_on_lines_of_their_own(capsys, mo
     assert f"plot: {LONG_PATH.replace('.mcap', '-trajectory.png')}" in lines
     shown = "\n".join(lines)
     assert "[with brackets]" in shown and "[no]" in shown
+    heading = f"latency of {LATENCY.perturbation} (disconnect, step.complete, ended by {LATENCY.reacted_by}):"
+    assert heading in lines
+    detection = "detection, first violating sample -> trigger 20 ms sim, 13 ms wall"
+    assert any(" ".join(line.split()) == detection for line in lines), lines

@@ -1,0 +1,28 @@
+"""``rtamp bench up`` brings the real stack up and down, and puts each figure beside its target and the
+do-nothing baseline of the same run (no timing asserted)."""
+
+from __future__ import annotations
+
+import json
+import math
+import subprocess
+import sys
+from pathlib import Path
+
+from common.topics import SERVICES
+
+RTAMP = str(Path(sys.executable).parent / "rtamp")
+
+
+def test_bench_up_json_gives_warm_and_cold_starts_per_service_beside_the_idle_baseline():
+    args = [RTAMP, "bench", "up", "--json", "--starts", "1", "--cold-starts", "1"]
+    done = subprocess.run(args, capture_output=True, text=True, timeout=600)
+    assert done.returncode == 0, done.stderr
+    figures = json.loads(done.stdout)
+    for group in ("warm", "cold", "baseline_idle_services"):
+        median = figures[group]["median_s"]
+        assert figures[group]["n"] == 1 and math.isfinite(median) and median > 0, figures[group]
+    assert figures["warm"]["result"] in ("PASS", "FAIL") and figures["warm"]["ratio_to_baseline"] > 0
+    services = figures["per_service_ready_s"]
+    assert all(services[f"{when}_{name}"] > 0 for when in ("warm", "cold") for name in SERVICES), services
+    assert services["slowest"] in services and figures["budget"]["result"] in ("PASS", "FAIL")
