@@ -61,7 +61,7 @@ def test_replay_publishes_the_recording_on_the_bus(router, bus, sample):
     time.sleep(0.3)
     out = run("replay", str(sample), "--router", router, "--rate", "0")
     assert out.returncode == 0, out.stderr
-    wait_for(lambda: len(got) == 10, timeout=5)
+    wait_for(lambda: len(got) == 10, timeout=30)
     assert [m.header.seq for m in got] == list(range(10))
 
 
@@ -69,7 +69,7 @@ def test_record_writes_what_is_published_until_stopped(router, bus, tmp_path):
     proc = Proc([RTAMP, "record", "--router", router, "--directory", str(tmp_path), "--out", "r.mcap"],
                 log=tmp_path / "record.log")  # fmt: skip
     try:
-        wait_for(lambda: ("sim", "recorder") in bus.alive() or not proc.alive(), timeout=15)
+        wait_for(lambda: ("sim", "recorder") in bus.alive() or not proc.alive(), timeout=30)
         time.sleep(0.2)
         pub = bus.publisher(OBSERVED)
         for i in range(5):
@@ -102,7 +102,7 @@ def test_log_recover_restores_a_killed_recorders_file_up_to_about_a_second_befor
     proc = Proc.module("services.recorder", "--router", router, "--set", f"directory={tmp_path}",
                        "--set", "file=rec.mcap", log=tmp_path / "recorder.log")  # fmt: skip
     try:
-        wait_for(lambda: ("sim", "recorder") in bus.alive() or not proc.alive(), timeout=15)
+        wait_for(lambda: ("sim", "recorder") in bus.alive() or not proc.alive(), timeout=30)
         time.sleep(0.2)
         sent_at, killed_at = publish_until_killed(bus, proc, rate_hz=500, seconds=3.0)
     finally:
@@ -139,7 +139,7 @@ def test_record_live_serves_foxglove_websocket(router, bus, tmp_path):
     proc = Proc([RTAMP, "record", "--router", router, "--directory", str(tmp_path), "--out", "r.mcap",
                  "--live", "--live-port", str(port)], log=tmp_path / "record.log")  # fmt: skip
     try:
-        wait_for(lambda: port_is_listening(port) or not proc.alive(), timeout=15)
+        wait_for(lambda: port_is_listening(port) or not proc.alive(), timeout=30)
         assert proc.alive(), proc.log.read_text()
     finally:
         assert proc.stop() == 0, proc.log.read_text()

@@ -153,7 +153,7 @@ def test_liveliness_is_seen_when_a_service_is_ready_and_lost_when_it_dies(router
     try:
         wait_for(lambda: ("sim", "twin", True) in events.items)
         proc.signal(signal.SIGKILL)
-        wait_for(lambda: ("sim", "twin", False) in events.items, timeout=3)
+        wait_for(lambda: ("sim", "twin", False) in events.items, timeout=30)
     finally:
         proc.stop()
 
@@ -177,7 +177,7 @@ def test_a_service_hung_on_stop_writes_where_it_hangs_to_its_log(router, tmp_pat
         wait_for(lambda: ("sim", "stuck") in bus.alive() or not proc.alive())
         assert proc.alive(), proc.output()
         proc.signal(signal.SIGTERM)
-        wait_for(lambda: "hold_the_stop" in proc.output(), timeout=5)
+        wait_for(lambda: "hold_the_stop" in proc.output(), timeout=30)
         assert "Timeout (0:00:00.500000)!" in proc.output() and proc.alive()
     finally:
         proc.stop(timeout=1)

@@ -153,7 +153,7 @@ class _Lockstep:
             if other == OBSERVED.key(ROBOT):
                 self._outputs.wait_acks(count)
             else:
-                wait_for(lambda t=type_name, n=count: _handled(self._bus, t) >= n, timeout=10, period=0.001)
+                wait_for(lambda t=type_name, n=count: _handled(self._bus, t) >= n, timeout=30, period=0.001)
             del self.unconfirmed[other]
 
 

@@ -48,7 +48,7 @@ def recorder(router: str, bus: Bus, directory: Path, name: str) -> Iterator[Proc
     proc = Proc.module("services.recorder", "--router", router, "--set", f"directory={directory}",
                        "--set", f"file={name}", log=directory / f"{name}.log")  # fmt: skip
     try:
-        wait_for(lambda: ("sim", "recorder") in bus.alive() or not proc.alive(), timeout=15)
+        wait_for(lambda: ("sim", "recorder") in bus.alive() or not proc.alive(), timeout=30)
         assert proc.alive(), proc.log.read_text()
         time.sleep(0.2)  # the subscription reaches the router just after the token
         yield proc

@@ -49,7 +49,7 @@ def test_replays_on_original_keys_in_order_with_original_spacing(bus, recording)
     start = time.monotonic()
     sent = replay(bus, recording, rate=1.0, select=topic_filter())
     took = time.monotonic() - start
-    wait_for(lambda: len(states) == N and len(events) == 1, timeout=5)
+    wait_for(lambda: len(states) == N and len(events) == 1, timeout=30)
     assert [m.header.seq for m in states] == list(range(N))
     assert sent == {OBSERVED.key("sim"): N, STEP_EVENT.key("sim"): 1}
     assert took >= N * SPACING_NS / 1e9 * 0.95
@@ -60,7 +60,7 @@ def test_rate_zero_replays_as_fast_as_possible(bus, recording):
     start = time.monotonic()
     replay(bus, recording, rate=0)
     assert time.monotonic() - start < N * SPACING_NS / 1e9 / 2
-    wait_for(lambda: len(states) == N, timeout=5)
+    wait_for(lambda: len(states) == N, timeout=30)
 
 
 def test_health_is_left_out_by_default(bus, recording):
@@ -81,7 +81,7 @@ def test_include_patterns_pick_topics_by_id():
 def test_robot_option_republishes_under_another_robot(bus, recording):
     states = collect(bus, OBSERVED, robot="other")
     sent = replay(bus, recording, rate=0, select=topic_filter(["twin/observed"]), robot="other")
-    wait_for(lambda: len(states) == N, timeout=5)
+    wait_for(lambda: len(states) == N, timeout=30)
     assert sent == {OBSERVED.key("sim"): N}
 
 

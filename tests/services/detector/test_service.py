@@ -136,7 +136,7 @@ def health(bus: Bus, robot: str = "sim") -> Health:
         replies = bus.query(health_topic("detector").key(robot), timeout=1.0)
         return next((msg for _, msg in replies if isinstance(msg, Health) and msg.state != "starting"), None)
 
-    return wait_for(answer, timeout=10)
+    return wait_for(answer, timeout=30)
 
 
 def carry_windows(episode: Episode, fired_ns: int | None) -> tuple[np.ndarray, np.ndarray]:

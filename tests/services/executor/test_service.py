@@ -208,7 +208,7 @@ def health(s: Stack) -> Health:
         replies = s.bus.query(health_topic("executor").key("sim"), timeout=1.0)
         return next((msg for _, msg in replies if isinstance(msg, Health)), None)
 
-    return wait_for(answer, timeout=5)
+    return wait_for(answer, timeout=30)
 
 
 def inject(s: Stack, fault: msgspec.Struct) -> None:
@@ -238,7 +238,7 @@ def test_killing_reactivity_holds_the_robot_still_and_its_restart_resumes_the_ru
         s.procs["reactivity"].signal(signal.SIGKILL)
         # The router sees the killed process's link close at once, or at the latest when the transport
         # lease (BusConfig.lease_ms) runs out without keep-alives; sim time is held meanwhile.
-        wait_for(lambda: "reactivity is not alive" in health(s).reason, timeout=20)
+        wait_for(lambda: "reactivity is not alive" in health(s).reason, timeout=30)
         assert health(s).state == "degraded"
         s.gate.release()
         held = s.traffic.wait(

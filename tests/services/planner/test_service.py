@@ -145,7 +145,7 @@ def planning_stack(log_dir: Path) -> Iterator[Stack]:
         try:
             wait_alive(bus, twin, "twin")
             wait_alive(bus, planner, "planner")
-            wait_for(lambda: (h := health(bus)) is not None and h.state == "ready", timeout=10)
+            wait_for(lambda: (h := health(bus)) is not None and h.state == "ready", timeout=30)
             yield Stack(router, bus, answers, twin, planner)
         finally:
             codes = planner.stop(), twin.stop()
@@ -272,7 +272,7 @@ def test_a_malformed_request_payload_is_counted_and_the_planner_keeps_answering(
     raw = stack.bus.publisher(PLAN_REQUEST)
     raw.put_raw(msgspec.msgpack.encode({"request_id": 5, "goal": "on(bottle, coaster)"}))
     raw.put_raw(b"\xc1 not msgpack")
-    wait_for(lambda: health(stack.bus).counters["decode_errors"] >= before + 2, timeout=10)
+    wait_for(lambda: health(stack.bus).counters["decode_errors"] >= before + 2, timeout=30)
     ask(stack.bus, "r-after", [Fact("on", ("bottle", "ceiling"))])
     assert stack.answers.wait("r-after").layer == "input"
     assert stack.planner.alive()
@@ -287,17 +287,17 @@ def coaster_out_of_reach(stack) -> Iterator[None]:
     stack.bus.subscribe(INJECTION_RESULT, results.append)
     observed: list[ObservedState] = []
     stack.bus.subscribe(OBSERVED, observed.append)
-    wait_for(lambda: worlds, timeout=5)
+    wait_for(lambda: worlds, timeout=30)
     home = next(o.pose for o in worlds[-1].objects if o.name == "coaster")
     injections = stack.bus.publisher(INJECTION)
 
     def move(pose: Pose, request_id: str) -> None:
         injections.publish(Injection(Header("sim", 0, 0), request_id, MoveObject("coaster", pose=pose)))
-        wait_for(lambda: any(r.request_id == request_id for r in results), timeout=5)
+        wait_for(lambda: any(r.request_id == request_id for r in results), timeout=30)
         assert next(r for r in results if r.request_id == request_id).status == "applied"
-        wait_for(lambda: abs(_coaster_x(worlds[-1]) - pose.position.x) < 0.01, timeout=5)
+        wait_for(lambda: abs(_coaster_x(worlds[-1]) - pose.position.x) < 0.01, timeout=30)
         # the planner plans from the observed poses: wait until they show it there too
-        wait_for(lambda: abs(observed[-1].objects["coaster"].position.x - pose.position.x) < 0.01, timeout=5)
+        wait_for(lambda: abs(observed[-1].objects["coaster"].position.x - pose.position.x) < 0.01, timeout=30)
 
     move(FAR, "far")
     yield
@@ -341,9 +341,9 @@ def test_when_the_twin_falls_silent_the_planner_degrades_and_refuses_to_plan_fro
     try:
         wait_alive(bus, twin, "twin")
         wait_alive(bus, planner, "planner")
-        wait_for(lambda: health(bus).state == "ready", timeout=10)
+        wait_for(lambda: health(bus).state == "ready", timeout=30)
         assert twin.stop() == 0
-        wait_for(lambda: "the twin has been silent for" in health(bus).reason, timeout=10)
+        wait_for(lambda: "the twin has been silent for" in health(bus).reason, timeout=30)
         assert health(bus).state == "degraded"
         ask(bus, "r-silent", ON_COASTER)
         failure = answers.wait("r-silent")

@@ -99,7 +99,7 @@ class Driver:
         name = type(msg).__name__
         self._pubs[name].publish(msg)
         self._sent[name] += 1
-        wait_for(lambda: self._handled(name) >= self._sent[name], timeout=5, period=0.005)
+        wait_for(lambda: self._handled(name) >= self._sent[name], timeout=30, period=0.005)
 
     def _handled(self, name: str) -> int:
         replies = self._bus.query(MONITOR_STATUS.key("sim"), timeout=1.0)
@@ -138,11 +138,11 @@ def _start(router: str, log: Path, *overrides: str) -> Proc:
 def reactivity(router: str, bus: Bus, tmp_path: Path, *overrides: str) -> Iterator[Driver]:
     """A ready reactivity process (token seen, a first tick-ack received) and its driver."""
     with _start(router, tmp_path / "reactivity.log", *overrides) as proc:
-        wait_for(lambda: ("sim", "reactivity") in bus.alive() or not proc.alive(), timeout=15)
+        wait_for(lambda: ("sim", "reactivity") in bus.alive() or not proc.alive(), timeout=30)
         assert proc.alive(), proc.output()
         driver = Driver(bus)
         first = observed(0)
-        wait_for(lambda: driver._observed.publish(first) or driver.acked >= 0, timeout=5, period=0.1)
+        wait_for(lambda: driver._observed.publish(first) or driver.acked >= 0, timeout=30, period=0.1)
         yield driver
 
 

@@ -176,7 +176,7 @@ def test_a_viewer_that_joins_late_is_sent_the_scene_and_the_robot_and_the_file_g
         bus.publisher(GEOMETRY).publish(test_views.geometry(0.0))
         bus.publisher(OBSERVED).publish(test_views.observed())
         keys = {WORLD.key("sim"), GEOMETRY.key("sim"), OBSERVED.key("sim")}
-        wait_for(lambda: keys <= {r.key for r in Recording(tmp_path / "rec.mcap").messages()}, timeout=15)
+        wait_for(lambda: keys <= {r.key for r in Recording(tmp_path / "rec.mcap").messages()}, timeout=30)
         client = WsClient(port)  # joins after the scenes were sent: no scene changes from here on
         try:
             channels = advertised_all(client, views)

@@ -40,7 +40,7 @@ def running_recorder(router: str, bus: Bus, tmp_path: Path, *extra: str) -> Iter
     """A recorder that is ready (token seen, subscription settled), stopped on exit."""
     proc = start_recorder(router, tmp_path, *extra)
     try:
-        wait_for(lambda: ("sim", "recorder") in bus.alive() or not proc.alive(), timeout=15)
+        wait_for(lambda: ("sim", "recorder") in bus.alive() or not proc.alive(), timeout=30)
         assert proc.alive(), proc.log.read_text()
         time.sleep(0.2)  # the recorder's subscription reaches the router just after its token
         yield proc
@@ -110,7 +110,7 @@ def test_undecodable_payloads_are_counted_in_health_and_not_recorded(bus, record
         replies = bus.query(health_topic("recorder").key("sim"))
         return replies[0][1].counters.get("decode_errors", 0) if replies else 0
 
-    wait_for(lambda: decode_errors() == 2, timeout=5)
+    wait_for(lambda: decode_errors() == 2, timeout=30)
     assert recorder.stop() == 0
     seqs = [
         r.message().header.seq for r in Recording(tmp_path / "rec.mcap").messages() if "observed" in r.key

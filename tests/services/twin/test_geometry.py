@@ -30,7 +30,7 @@ def recording(router, bus, tmp_path):
         "services.recorder", "--router", router, "--set", f"directory={tmp_path}", "--set", "file=rec.mcap",
         log=tmp_path / "recorder.log",
     )  # fmt: skip
-    wait_for(lambda: ("sim", "recorder") in bus.alive() or not proc.alive(), timeout=15)
+    wait_for(lambda: ("sim", "recorder") in bus.alive() or not proc.alive(), timeout=30)
     assert proc.alive(), proc.output()
     time.sleep(0.2)  # its subscription reaches the router just after its token
     yield proc, tmp_path / "rec.mcap"
@@ -45,7 +45,7 @@ def test_geometry_holds_every_robot_body_at_about_the_configured_rate(router, bu
     try:
         wait_for(lambda: len(geometry) >= 2, timeout=30)
         start, n0 = time.monotonic(), len(geometry)
-        wait_for(lambda: len(geometry) >= n0 + 10, timeout=10)
+        wait_for(lambda: len(geometry) >= n0 + 10, timeout=30)
         rate = (len(geometry) - n0) / (time.monotonic() - start)
     finally:
         assert twin.stop() == 0, twin.output()

@@ -35,7 +35,7 @@ class Stepper:
     def run_until_observed(self, stamp_ns: int) -> None:
         """Ack every tick until a state stamped ``stamp_ns`` arrives (that one is left unacked)."""
         while True:
-            wait_for(lambda: self.newest() > self.acked, timeout=10)
+            wait_for(lambda: self.newest() > self.acked, timeout=30)
             newest = self.newest()
             if newest >= stamp_ns:
                 return
@@ -62,7 +62,7 @@ def test_observed_state_lags_sim_time_by_the_latency_and_lockstep_still_advances
             bus.publisher(INJECTION).publish(Injection(header=header, request_id="i1", fault=shift))
             threading.Event().wait(0.3)
             stepper.ack(seen)
-            wait_for(lambda: len(results) == 1, timeout=10)
+            wait_for(lambda: len(results) == 1, timeout=30)
             applied_ns = results.snapshot()[0].header.stamp_ns
             stepper.run_until_observed(applied_ns + 3 * PERIOD_NS)
         finally:

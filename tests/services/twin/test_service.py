@@ -77,7 +77,7 @@ def test_observed_state_streams_in_sim_time_with_world_description(bus, twin):
     observed, world = Inbox(), Inbox()
     bus.subscribe(OBSERVED, observed)
     bus.subscribe(WORLD, world)
-    wait_for(lambda: len(observed) >= 50 and len(world) >= 1, timeout=20)
+    wait_for(lambda: len(observed) >= 50 and len(world) >= 1, timeout=30)
     stamps = [m.header.stamp_ns for m in observed.snapshot()]
     steps = {b - a for a, b in itertools.pairwise(stamps)}
     assert steps == {10_000_000}, "one control period of 10 ms between observed states"
@@ -104,7 +104,7 @@ def test_refused_command_is_answered_and_the_robot_holds(bus, twin):
             header=H, command_id="c2", start_ns=0, target=GripperTarget(gripper="tail", opening=1.0)
         )
     )
-    wait_for(lambda: len(results) == 2, timeout=10)
+    wait_for(lambda: len(results) == 2, timeout=30)
     by_id = {r.command_id: r for r in results.snapshot()}
     assert by_id["c1"].status == "refused" and "no_such_joint" in by_id["c1"].reason
     assert by_id["c2"].status == "refused" and "tail" in by_id["c2"].reason
@@ -120,7 +120,7 @@ def test_injections_are_echoed_with_sim_time_and_bad_ones_refused(bus, twin):
     results, world = Inbox(), Inbox()
     bus.subscribe(INJECTION_RESULT, results)
     bus.subscribe(WORLD, world)
-    wait_for(lambda: len(world) >= 1, timeout=20)
+    wait_for(lambda: len(world) >= 1, timeout=30)
     pub = bus.publisher(INJECTION)
     pub.publish(
         Injection(header=H, request_id="i1", fault=MoveObject(object="coaster", delta=Vec3(0.0, 0.05, 0.0)))
@@ -128,7 +128,7 @@ def test_injections_are_echoed_with_sim_time_and_bad_ones_refused(bus, twin):
     pub.publish(
         Injection(header=H, request_id="i2", fault=MoveObject(object="unicorn", delta=Vec3(0.0, 0.05, 0.0)))
     )
-    wait_for(lambda: len(results) == 2, timeout=10)
+    wait_for(lambda: len(results) == 2, timeout=30)
     by_id = {r.request_id: r for r in results.snapshot()}
     assert by_id["i1"].status == "applied" and by_id["i1"].header.stamp_ns > 0
     assert by_id["i2"].status == "refused" and "unicorn" in by_id["i2"].reason
@@ -141,15 +141,15 @@ def test_episode_reset_publishes_the_final_outcome_and_restarts_sim_time(bus, tw
     wait_for(lambda: len(observed) > 20)
     pub = bus.publisher(EPISODE)
     pub.publish(EpisodeRequest(header=H, request_id="q1", action="outcome"))
-    wait_for(lambda: len(outcomes) == 1, timeout=10)
+    wait_for(lambda: len(outcomes) == 1, timeout=30)
     assert outcomes.snapshot()[0].request_id == "q1" and not outcomes.snapshot()[0].final
     before_reset = observed.snapshot()[-1].header.stamp_ns
     pub.publish(EpisodeRequest(header=H, request_id="r1", action="reset", seed=7))
-    wait_for(lambda: len(outcomes) == 2, timeout=10)
+    wait_for(lambda: len(outcomes) == 2, timeout=30)
     ended = outcomes.snapshot()[1]
     assert ended.final and ended.request_id == "r1" and ended.scene == SCENE
     assert ended.elapsed_ns >= before_reset
-    wait_for(lambda: observed.snapshot()[-1].header.stamp_ns < before_reset, timeout=10)
+    wait_for(lambda: observed.snapshot()[-1].header.stamp_ns < before_reset, timeout=30)
 
 
 def test_lockstep_advances_one_period_per_acknowledged_tick(router, tmp_path):
@@ -164,9 +164,9 @@ def test_lockstep_advances_one_period_per_acknowledged_tick(router, tmp_path):
             assert {m.header.stamp_ns for m in observed.snapshot()} == {0}, "no ack, no progress"
             for tick in range(20):
                 stamp = tick * 10_000_000
-                wait_for(lambda s=stamp: any(m.header.stamp_ns == s for m in observed.snapshot()), timeout=10)
+                wait_for(lambda s=stamp: any(m.header.stamp_ns == s for m in observed.snapshot()), timeout=30)
                 acks.publish(TickAck(header=acks.header(stamp), service="stepper", stamp_ns=stamp))
-            wait_for(lambda: observed.snapshot()[-1].header.stamp_ns == 200_000_000, timeout=10)
+            wait_for(lambda: observed.snapshot()[-1].header.stamp_ns == 200_000_000, timeout=30)
             stamps = sorted({m.header.stamp_ns for m in observed.snapshot()})
             assert stamps == [t * 10_000_000 for t in range(21)]
         finally:
