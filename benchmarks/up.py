@@ -4,9 +4,11 @@ Every start is :func:`cli.stack.bring_up` of the shipped graph on a private port
 real stack: supervisord, the router, every service), then the stack is stopped. Figures:
 
 - ``warm``: starts after another one (the OS holds the libraries in its page cache), median and p99;
-- ``cold``: starts right after the page cache has been emptied of every file of the interpreter, its
-  packages and the repository (``posix_fadvise(DONTNEED)``: what a reboot leaves; the byte code pip and
-  earlier starts compiled stays, as it does on disk);
+- ``cold``: starts right after asking the kernel to drop its cached pages of every file of the
+  interpreter, its packages and the repository (``posix_fadvise(DONTNEED)``, which needs no root; pages
+  a running process has mapped, this benchmark's own libraries among them, stay; so does the byte code
+  pip and earlier starts compiled, as it does on disk). On a virtual machine whose host caches the disk,
+  cold costs little more than warm;
 - each service's own time from its process's start to ready (its health's ``ready_s``), median;
 - the baseline, measured in the same run: the same stack with every service swapped for one that does
   nothing (:mod:`benchmarks.idle`), the floor of this many Python processes on this bus; the ratio of

@@ -17,6 +17,7 @@ import typer
 from cli import recording, stack, watchdog
 from cli.console import fail, out
 from cli.graph import DEFAULT_GRAPH
+from cli.options import writable_dir
 from common.procs import free_port
 
 __all__ = ["register"]
@@ -34,9 +35,9 @@ def _down(run_dir: Path) -> None:
 
 
 def demo(
-    run_dir: Annotated[Path, typer.Option("--run-dir", help="where the stack and its recording go")] = Path(
-        "runs/demo"
-    ),
+    run_dir: Annotated[
+        Path, typer.Option("--run-dir", callback=writable_dir, help="where the stack and its recording go")
+    ] = Path("runs/demo"),
     seconds: Annotated[float, typer.Option(help="how long to record")] = 3.0,
     router: Annotated[
         str, typer.Option("--router", help="router endpoint (default: a free local port)")

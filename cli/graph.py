@@ -18,11 +18,10 @@ from string import Template
 from typing import Annotated, Any, Literal, NamedTuple, TypeVar
 
 import msgspec
-import yaml
 
 from common.errors import ConfigError, KeyError_
 from common.topics import TOPICS, Topic, check_segment, health_topic, tick_ack_topic
-from common.yamlfile import read_text
+from common.yamlfile import load_plain
 
 __all__ = [
     "ALL",
@@ -111,14 +110,7 @@ def _entries(where: Path, section: str, raw: dict[str, Any], type_: type[S]) -> 
 def load(path: str | Path = DEFAULT_GRAPH) -> Graph:
     """Read and validate a graph file; errors name the file, the entry and the field."""
     path = Path(path)
-    try:
-        data = yaml.safe_load(read_text(path))
-    except OSError as err:
-        raise ConfigError(f"cannot read graph {path}: {err.strerror}") from None
-    except ValueError as err:
-        raise ConfigError(f"{path}: {err}") from None
-    except yaml.YAMLError as err:
-        raise ConfigError(f"{path}: not valid YAML: {err}") from None
+    data = load_plain(path, "graph")
     if data is None:
         raise ConfigError(f"{path} is empty: a process graph has `processes:` (see {DEFAULT_GRAPH})")
     try:

@@ -136,10 +136,11 @@ def echo(
 
     with join(router, robot, "cli") as bus:
         traffic = _Tally()
-        bus.subscribe_raw(f"{ROOT}/**", traffic)
+        everything = bus.subscribe_raw(f"{ROOT}/**", traffic)  # only for the hint, dropped after it
         bus.subscribe_raw(key_expr, on_sample)
         quiet = min(QUIET_S, timeout) if timeout else QUIET_S
         finished = done.wait(quiet)
+        bus.undeclare(everything)
         if not finished and not printed:
             print(_silence(key_expr, quiet, traffic), file=sys.stderr, flush=True)
         if not finished:

@@ -2,9 +2,10 @@
 
 Each concern lives in its own module and adds its commands to the app here. :func:`run` is the one
 place an error becomes what the user sees: one line on stderr saying what is wrong and what to do, and
-an exit status (2 for a usage error: an option, an argument or an input file refused; 1 for a failure
-at run time; 130 for Ctrl-C). ``--debug``, anywhere on the line, or ``RTAMP_DEBUG=1``, prints the
-traceback above it.
+an exit status (2 for a usage error: an option, an argument, an input file or an output path refused;
+1 for a failure at run time; 130 for Ctrl-C; a command may document one of its own, such as 3 for a
+stack that did not come up or answer). ``--debug``, anywhere on the line, or ``RTAMP_DEBUG=1``, prints
+the traceback above it.
 """
 
 from __future__ import annotations

@@ -21,6 +21,7 @@ __all__ = [
     "join",
     "listening",
     "require_router",
+    "writable_dir",
     "writable_file",
 ]
 
@@ -36,12 +37,28 @@ Robot = Annotated[str, typer.Option("--robot", envvar="RTAMP_ROBOT", help="robot
 def writable_file(path: Path, option: str) -> Path:
     """``path``, refused now (naming ``option``) when the file could not be written there: before the
     work that would make it, not after."""
-    folder = path.parent
-    while not folder.exists() and folder != folder.parent:
-        folder = folder.parent
+    folder = _existing_ancestor(path.parent)
     if path.is_dir() or not folder.is_dir() or not os.access(folder, os.W_OK):
         why = "is a directory" if path.is_dir() else f"cannot be written ({folder} is no writable directory)"
         raise typer.BadParameter(f"{path} {why}: choose another path", param_hint=option)
+    return path
+
+
+def writable_dir(path: Path | None) -> Path | None:
+    """A typer callback for a directory option a command writes into: refused at once when it could not
+    be made there (a file on the way, no write permission), as a usage error naming the option."""
+    if path is None:
+        return None
+    folder = _existing_ancestor(path)
+    if not folder.is_dir() or not os.access(folder, os.W_OK):
+        raise typer.BadParameter(f"{path} cannot be a directory here ({folder} is no writable directory): "
+                                 "choose another path")  # fmt: skip
+    return path
+
+
+def _existing_ancestor(path: Path) -> Path:
+    while not path.exists() and path != path.parent:
+        path = path.parent
     return path
 
 

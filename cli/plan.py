@@ -16,7 +16,7 @@ from typing import Annotated
 import typer
 from rich.console import Console
 
-from cli.console import Table
+from cli.console import NO_STACK, Table, fail
 from cli.options import DEFAULT_ROUTER, Robot, Router, join
 from common import codec
 from common.bus import Bus
@@ -25,7 +25,6 @@ from common.topics import PLAN, PLAN_FAILURE, PLAN_REQUEST, health_topic
 
 __all__ = ["parse_fact", "register", "request_plan"]
 
-NO_ANSWER = 3
 READY_WAIT_S = 5.0
 """Longest wait for the planner to be ready before the request goes out (the twin's world comes every
 second)."""
@@ -142,8 +141,7 @@ def plan(
         alive = ("planner" in {service for _, service in bus.alive(robot)}) if answer is None else True
     if answer is None:
         hint = "" if alive else f"; no planner is alive for robot {robot!r} on {router}"
-        print(f"no answer from the planner within {timeout:g} s{hint}", file=sys.stderr)
-        raise typer.Exit(NO_ANSWER)
+        raise fail(f"no answer from the planner within {timeout:g} s{hint}", NO_STACK)
     if as_json:
         sys.stdout.write(codec.encode_json(answer).decode() + "\n")
     elif isinstance(answer, Plan):

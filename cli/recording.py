@@ -34,7 +34,7 @@ File = Annotated[Path, typer.Argument(help="an MCAP file written by the recorder
 def record(
     out: Annotated[str, typer.Option("--out", help="file name or path (default <robot>-<time>.mcap)")] = "",
     directory: Annotated[
-        str, typer.Option(help="where recordings go [default: $RTAMP_RUN_DIR/recordings]")
+        str, typer.Option(help="where recordings go [default: $RTAMP_RUN_DIR/recordings/record]")
     ] = "",
     live: Annotated[
         bool, typer.Option("--live", help="also serve the channels to Foxglove over WebSocket")
@@ -43,9 +43,13 @@ def record(
     router: Router = DEFAULT_ROUTER,
     robot: Robot = "sim",
 ) -> None:
-    """Record everything the robot publishes until Ctrl-C (the stack's recorder does this too)."""
+    """Record everything the robot publishes until Ctrl-C (the stack's recorder does this too).
+
+    Its default folder is one of its own, below the stack's: the stack's recorder deletes its oldest
+    recordings beyond its bounds, in its folder only."""
     require_router(router)
-    args = ["--router", router, "--robot", robot, "--set", f"directory={directory or default_directory()}"]
+    folder = directory or str(Path(default_directory()) / "record")
+    args = ["--router", router, "--robot", robot, "--set", f"directory={folder}"]
     if out:
         args += ["--set", f"file={out}"]
     if live:
@@ -142,14 +146,24 @@ def list_recordings(
     directory = directory or Path(os.environ.get("RTAMP_RUN_DIR", "runs"))
     if not directory.is_dir():
         raise fail(f"{directory} is not a directory; `rtamp recording list DIR` looks under DIR", USAGE)
-    files = sorted(directory.rglob("*.mcap"), key=os.path.getmtime, reverse=True)
-    if not files:
+    found = sorted(filter(None, map(_listed, directory.rglob("*.mcap"))), reverse=True)
+    if not found:
         print(f"no recordings under {directory}")
         return
-    for f in files:
-        when = time.strftime("%Y-%m-%d %H:%M", time.localtime(f.stat().st_mtime))
-        print(f"{when}  {f.stat().st_size / 2**20:8.2f} MiB  {state_of(f):13}  {f}")
-    print(f"{len(files)} recording{'s' if len(files) != 1 else ''} under {directory}")
+    for mtime, size, state, path in found:
+        when = time.strftime("%Y-%m-%d %H:%M", time.localtime(mtime))
+        print(f"{when}  {size / 2**20:8.2f} MiB  {state:13}  {path}")
+    print(f"{len(found)} recording{'s' if len(found) != 1 else ''} under {directory}")
+
+
+def _listed(path: Path) -> tuple[float, int, str, Path] | None:
+    """When a file was last written, its size, its state, itself; None if it went meanwhile (a stack's
+    retention deletes its oldest while the list is made)."""
+    try:
+        info = path.stat()
+        return info.st_mtime, info.st_size, state_of(path), path
+    except FileNotFoundError:
+        return None
 
 
 @log_app.command("recover")

@@ -39,7 +39,7 @@ from rich.text import Text
 
 from cli import stack, watchdog
 from cli.console import NO_STACK, USAGE, Table, err, fail, out
-from cli.options import join, writable_file
+from cli.options import join, writable_dir, writable_file
 from common.bus import Bus, Publisher
 from common.errors import BusError, ConfigError, RtampError
 from common.messages import ObservedState
@@ -201,13 +201,19 @@ def publish_all(publishers: dict[type, Publisher], messages: list[msgspec.Struct
 # -- the stack: its settings, brought up and down -------------------------------------------------------
 
 
+KEEP_EVERYTHING = ["rotate_mb=0", "rotate_s=0", "keep_mb=0", "keep_days=0"]
+"""A run's recording is its evidence, named in its result: one file, never rotated, and nothing beside it
+deleted by the stack recorder's retention (a run's, a campaign's or an LfD run's recordings are bounded by
+the runs asked for, about 2 MB each); only a stack left up (`rtamp up`) bounds its disk use."""
+
+
 def lockstep_settings(scene: str, seed: int, recording: str) -> dict[str, list[str]]:
     """The ``--set`` overrides that make a stack's twin run ``scene`` and clock its peers in lockstep,
-    and its recorder write ``recording``."""
+    and its recorder write ``recording`` and keep everything."""
     return {
         "twin": ["clock=lockstep", f"clocked={json.dumps(list(CLOCKED))}", f"scene={scene}", f"seed={seed}"],
         "planner": ["clocked=true"],
-        "recorder": [f"file={recording}"],
+        "recorder": [f"file={recording}", *KEEP_EVERYTHING],
     }
 
 
@@ -238,6 +244,8 @@ def own_stack(run_dir: Path, robot: str, settings: dict[str, list[str]], *, quie
         with _quiet(quiet):
             _, startup = stack.bring_up(run_dir, router=router, robot=robot, settings=settings, console=out)
             _say_detector(startup)
+    except ConfigError as error:  # a setting refused: nothing started
+        raise fail(str(error), USAGE) from None
     except RtampError as error:  # a process's log lines are printed already, the stack stopped
         raise fail(str(error), NO_STACK) from None
     with watchdog.watched(run_dir, lambda: _down(run_dir)):
@@ -303,7 +311,7 @@ def run(
     ] = "",
     robot: Annotated[str, typer.Option("--robot", help="robot name")] = "sim",
     run_dir: Annotated[
-        Path, typer.Option("--run-dir", help="where the stack, log and plots go")
+        Path, typer.Option("--run-dir", callback=writable_dir, help="where the stack, log and plots go")
     ] = DEFAULT_RUN_DIR,
     plot: Annotated[bool, typer.Option("--plots/--no-plots", help="write the plots next to the log")] = True,
     timeout: Annotated[float, typer.Option(help="wall seconds the whole episode may take")] = 900.0,

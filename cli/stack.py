@@ -26,8 +26,8 @@ from rich.text import Text
 
 from cli import graph as graph_mod
 from cli.console import USAGE, Table, err, fail, out, print_warning
-from cli.options import DEFAULT_ROUTER, Robot, Router, bus_config, listening
-from cli.startup import NotUp, Startup, wait_ready
+from cli.options import DEFAULT_ROUTER, Robot, Router, bus_config, listening, writable_dir
+from cli.startup import QUERY_TIMEOUT_S, NotUp, Startup, alive_services, raise_if_exited, wait_ready
 from cli.supervise import StackDir, StackDown, StackState, render_config, start, stop
 from common.bus import Bus
 from common.errors import BusError, ConfigError, RtampError
@@ -38,7 +38,9 @@ __all__ = ["DEFAULT_BUDGET_S", "RunDir", "bring_up", "register"]
 
 RunDir = Annotated[
     Path,
-    typer.Option("--run-dir", envvar="RTAMP_RUN_DIR", help="run directory (stack/, recordings/)."),
+    typer.Option(
+        "--run-dir", envvar="RTAMP_RUN_DIR", callback=writable_dir, help="run directory (stack/, recordings/)"
+    ),
 ]
 DEFAULT_RUN_DIR = Path("runs")
 
@@ -47,7 +49,6 @@ DEFAULT_BUDGET_S = 120.0
 exits ends the wait at once, so the budget only bounds a start that hangs, and a cold start of the whole
 stack on a loaded 2-core machine must fit (``rtamp bench up`` measures it)."""
 _BUS_CLIENT = "rtamp"
-_HEALTH_TIMEOUT_S = 0.5
 
 
 
@@ -70,19 +71,17 @@ def _parse_swaps(swaps: list[str]) -> dict[str, str]:
     return parsed
 
 
-def _open_bus(state: StackState, deadline: float) -> Bus:
-    """A client session on the stack's router, retried until ``deadline`` (the router may be starting)."""
+def _open_bus(stack: StackDir, state: StackState, deadline: float) -> Bus:
+    """A client session on the stack's router, retried until ``deadline`` while the router starts; a
+    router that exits meanwhile ends it at once."""
     while True:
+        raise_if_exited(stack, ["router"])
         try:
             return Bus(bus_config(state.router), state.robot, _BUS_CLIENT)
         except BusError:
             if time.monotonic() > deadline:
                 raise
             time.sleep(0.1)
-
-
-def _alive(bus: Bus, robot: str) -> set[str]:
-    return {service for _, service in bus.alive(robot, timeout=0.5)}
 
 
 def _scene_settings(scene: str | None) -> dict[str, list[str]]:
@@ -110,20 +109,20 @@ def bring_up(
     """Start the stack under supervisord and wait until every process is up (:mod:`cli.startup`).
 
     ``swaps`` replace processes' commands; ``settings`` append ``--set`` overrides to them. A refused
-    graph, swap or setting raises :class:`ConfigError` with nothing started; a process that exits or is
-    still starting after ``timeout`` raises :class:`~cli.startup.NotUp` once its last log lines are on
-    ``console`` and the stack is stopped again.
+    graph, swap or setting raises :class:`ConfigError` before anything is looked at or started. A
+    process that exits or is still starting after ``timeout`` raises :class:`~cli.startup.NotUp` once
+    its last log lines are on ``console``; whatever ends the wait early (Ctrl-C included), the stack is
+    stopped again.
     """
     began = time.monotonic()
+    checked = graph_mod.check(graph_mod.swapped(graph_mod.load(graph), swaps or {}), graph)
+    graph_ = graph_mod.configured(checked, settings or {})
     stack = StackDir(run_dir)
     if stack.is_up():
         up_there = f"a stack is already up in {stack.run_dir}"
         raise RtampError(f"{up_there}; see `rtamp status`, or `rtamp down` first")
     if listening(router):
         raise RtampError(f"something already listens on {router} (another stack?); choose another --router")
-    checked = graph_mod.check(graph_mod.swapped(graph_mod.load(graph), swaps or {}), graph)
-    graph_ = graph_mod.configured(checked, settings or {})
-    config = render_config(graph_, stack, router=router, robot=robot, workdir=Path.cwd())
     state = StackState(
         router=router,
         robot=robot,
@@ -131,20 +130,28 @@ def bring_up(
         processes=list(graph_.processes),
         started_unix=time.time(),
     )
+    config = render_config(graph_, stack, router=router, robot=robot, workdir=Path.cwd())
     stack.fresh_logs()
     stack.write_state(state)
     start(stack, config)
     try:
-        with _open_bus(state, began + timeout) as bus:
+        with _open_bus(stack, state, began + timeout) as bus:
             return state, wait_ready(stack, state, bus, began=began, timeout=timeout, console=console)
     except (NotUp, BusError) as error:
         failed = error if isinstance(error, NotUp) else NotUp("router", f"cannot reach it: {error}")
         log = stack.log(failed.service)
         console.print(f"--- last lines of {log} ---\n{tail(log, 20)}", highlight=False, markup=False)
-        with contextlib.suppress(StackDown):
-            stop(stack)
+        _stop_quietly(stack)
         why = f"{failed.why}; the stack was stopped (logs stay in {stack.logs})"
         raise NotUp(failed.service, why) from None
+    except BaseException:
+        _stop_quietly(stack)
+        raise
+
+
+def _stop_quietly(stack: StackDir) -> None:
+    with contextlib.suppress(StackDown):
+        stop(stack)
 
 
 def _in_graph_order(stack: StackDir, state: StackState) -> list[dict[str, Any]]:
@@ -220,8 +227,8 @@ def _bus_view(state: StackState) -> tuple[set[str], dict[str, Health]]:
     """Live services and their health as the bus sees them (nothing when the router is down)."""
     try:
         with Bus(bus_config(state.router), state.robot, _BUS_CLIENT) as bus:
-            alive = _alive(bus, state.robot)
-            replies = bus.query(health_pattern(state.robot), timeout=_HEALTH_TIMEOUT_S)
+            alive = alive_services(bus, state.robot)
+            replies = bus.query(health_pattern(state.robot), timeout=QUERY_TIMEOUT_S)
             health = {msg.service: msg for _key, msg in replies if isinstance(msg, Health)}
     except BusError:
         return set(), {}

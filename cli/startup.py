@@ -26,14 +26,23 @@ from common.errors import RtampError
 from common.messages import Health
 from common.topics import health_pattern
 
-__all__ = ["FAILED", "NotUp", "Startup", "wait_ready"]
+__all__ = [
+    "EXITED_STATES",
+    "QUERY_TIMEOUT_S",
+    "NotUp",
+    "Startup",
+    "alive_services",
+    "raise_if_exited",
+    "wait_ready",
+]
 
-FAILED = frozenset({"BACKOFF", "FATAL", "EXITED", "STOPPED", "UNKNOWN"})
+EXITED_STATES = frozenset({"BACKOFF", "FATAL", "EXITED", "STOPPED", "UNKNOWN"})
 """supervisord states in which a starting process has exited: services wait for the router, so a
 process that exits while the stack starts is a fault, not a race."""
 _POLL_S = 0.2
 _ASK_EVERY_S = 1.0
-_QUERY_TIMEOUT_S = 0.5
+QUERY_TIMEOUT_S = 0.5
+"""How long a query for health or tokens waits for its answers."""
 
 
 class NotUp(RtampError):
@@ -92,17 +101,13 @@ class Startup:
         return f"{health.state}, its liveliness token not seen yet"
 
     def still_starting(self, now: float) -> Text:
-        """``4.2 s, 5/7 up; twin starting 3.4 s, planner not on the bus``: the live line."""
+        """``4.2 s, 5/7 up; twin starting for 3.4 s, planner not on the bus yet``: the live line, cut
+        with an ellipsis at the terminal's width (a line the terminal wrapped could not be redrawn)."""
         waiting = self.waiting()
         done = len(self.processes) - len(waiting)
-        shown = ", ".join(f"{name} {self._short(name)}" for name in waiting)
-        return Text(f"{now - self.began:4.1f} s, {done}/{len(self.processes)} up; {shown}")
-
-    def _short(self, name: str) -> str:
-        health = self.health.get(name)
-        if health is None:
-            return "not on the bus"
-        return f"starting {health.uptime_s:.1f} s" if health.state == "starting" else "token not seen"
+        shown = ", ".join(f"{name} {self.describe(name)}" for name in waiting)
+        line = f"{now - self.began:4.1f} s, {done}/{len(self.processes)} up; {shown}"
+        return Text(line, no_wrap=True, overflow="ellipsis")
 
     def came_up_line(self, name: str) -> str:
         own = self.ready_s(name)
@@ -124,13 +129,12 @@ def wait_ready(
     with _live(console) as show:
         while True:
             now = time.monotonic()
-            _raise_if_exited(stack, startup)
+            raise_if_exited(stack, startup.waiting())
             if now - asked >= _ASK_EVERY_S:
-                for key, msg in bus.query(health_pattern(state.robot), timeout=_QUERY_TIMEOUT_S):
+                for key, msg in bus.query(health_pattern(state.robot), timeout=QUERY_TIMEOUT_S):
                     startup.heard(key, msg)
                 asked = now
-            alive = {service for _, service in bus.alive(state.robot, timeout=_QUERY_TIMEOUT_S)}
-            for name in startup.update(alive, time.monotonic()):
+            for name in startup.update(alive_services(bus, state.robot), time.monotonic()):
                 console.print(startup.came_up_line(name), markup=False, highlight=False)
             if not startup.waiting():
                 return startup
@@ -150,11 +154,16 @@ def _timed_out(startup: Startup, timeout: float) -> NotUp:
     return NotUp(name, why)
 
 
-def _raise_if_exited(stack: StackDir, startup: Startup) -> None:
-    waiting = set(startup.waiting())
+def raise_if_exited(stack: StackDir, names: list[str]) -> None:
+    """Raise :class:`NotUp` for the first of ``names`` that supervisord says has exited."""
     for info in stack.processes():
-        if info["name"] in waiting and info["statename"] in FAILED:
+        if info["name"] in names and info["statename"] in EXITED_STATES:
             raise NotUp(info["name"], f"it exited (supervisor says {info['statename']})")
+
+
+def alive_services(bus: Bus, robot: str) -> set[str]:
+    """The services of ``robot`` whose liveliness tokens are on the bus now."""
+    return {service for _, service in bus.alive(robot, timeout=QUERY_TIMEOUT_S)}
 
 
 @contextmanager

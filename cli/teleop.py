@@ -15,13 +15,13 @@ from __future__ import annotations
 
 import contextlib
 import getpass
-import sys
 import threading
 import time
 from typing import Annotated, Literal
 
 import typer
 
+from cli.console import NO_STACK, fail
 from cli.options import DEFAULT_ROUTER, Robot, Router, join
 from common.bus import Bus
 from common.messages import Health, OperatorAnswer, OperatorRequest, PlanEvent, StepEvent
@@ -30,7 +30,6 @@ from common.topics import OPERATOR_ANSWER, OPERATOR_REQUEST, PLAN_EVENT, STEP_EV
 __all__ = ["register"]
 
 NOTHING_PENDING = 1
-NO_ANSWER = 3
 _POLL_S = 0.1
 _SETTLE_S = 0.3
 """After the request clears, how long events of the executor's reaction to it are still collected."""
@@ -51,11 +50,6 @@ Operator = Annotated[
 Timeout = Annotated[float, typer.Option(help="seconds to wait for the executor to answer and to act")]
 
 
-def _fail(text: str, code: int) -> typer.Exit:
-    print(text, file=sys.stderr)
-    return typer.Exit(code)
-
-
 def _pending(bus: Bus, robot: str, timeout: float) -> OperatorRequest | None:
     """The executor's answer to the query: its pending request (empty ``request_id``: none), or None."""
     replies = bus.query(OPERATOR_REQUEST.key(robot), timeout=timeout)
@@ -73,11 +67,11 @@ def _find(bus: Bus, robot: str, router: str, request_id: str, timeout: float) ->
     if pending is None:
         alive = "executor" in {service for _, service in bus.alive(robot)}
         why = "its token is alive but it did not answer" if alive else "none is alive"
-        raise _fail(f"no executor answers for robot {robot!r} on {router} ({why})", NO_ANSWER)
+        raise fail(f"no executor answers for robot {robot!r} on {router} ({why})", NO_STACK)
     if not pending.request_id:
-        raise _fail(f"nothing is pending: the executor asks no operator ({_where(pending)})", NOTHING_PENDING)
+        raise fail(f"nothing is pending: the executor asks no operator ({_where(pending)})", NOTHING_PENDING)
     if request_id and request_id != pending.request_id:
-        raise _fail(
+        raise fail(
             f"request {request_id!r} is not pending; the pending one is {pending.request_id!r}: "
             f"{pending.what_failed}",
             NOTHING_PENDING,
@@ -152,7 +146,7 @@ def _answer(
         print(f"answered {decision} as {operator or 'an anonymous operator'}")
         after = _acted(bus, robot, pending.request_id, timeout)
         if after is None:
-            raise _fail(f"the executor did not act on the answer within {timeout:g} s", NO_ANSWER)
+            raise fail(f"the executor did not act on the answer within {timeout:g} s", NO_STACK)
         time.sleep(_SETTLE_S)
         for event in events.taken():
             print(_describe(event))

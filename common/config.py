@@ -14,7 +14,7 @@ import yaml
 
 from common.bus import BusConfig
 from common.errors import ConfigError
-from common.yamlfile import read_text
+from common.yamlfile import load_plain
 
 __all__ = ["ServiceConfig", "load_config", "parse_override"]
 
@@ -61,14 +61,7 @@ def load_config(type_: type[C], path: str | Path | None = None, overrides: list[
     where = "defaults"
     if path is not None:
         where = str(path)
-        try:
-            loaded = yaml.safe_load(read_text(Path(path)))
-        except OSError as err:
-            raise ConfigError(f"cannot read config {path}: {err.strerror}") from None
-        except ValueError as err:
-            raise ConfigError(f"{path}: {err}") from None
-        except yaml.YAMLError as err:
-            raise ConfigError(f"{path}: not valid YAML: {err}") from None
+        loaded = load_plain(Path(path), "config")
         if loaded is not None and not isinstance(loaded, dict):
             raise ConfigError(f"{path}: the top level must be a mapping of fields")
         data = loaded or {}

@@ -24,7 +24,17 @@ import yaml
 
 from common.errors import ConfigError
 
-__all__ = ["FieldError", "FieldPath", "FileError", "YamlDoc", "convert", "line_of", "read_text", "show"]
+__all__ = [
+    "FieldError",
+    "FieldPath",
+    "FileError",
+    "YamlDoc",
+    "convert",
+    "line_of",
+    "load_plain",
+    "read_text",
+    "show",
+]
 
 S = TypeVar("S", bound=msgspec.Struct)
 
@@ -43,6 +53,19 @@ def read_text(path: Path) -> str:
         return data.decode("utf-8")
     except UnicodeDecodeError as err:
         raise ValueError(f"not UTF-8 text (byte 0x{data[err.start]:02x} at offset {err.start})") from None
+
+
+def load_plain(path: Path, what: str) -> Any:
+    """The plain data of a YAML file (a config, a process graph: files without line-by-line errors);
+    whatever keeps it from being read is a :class:`ConfigError` naming the file and ``what`` it is."""
+    try:
+        return yaml.safe_load(read_text(path))
+    except OSError as err:
+        raise ConfigError(f"cannot read {what} {path}: {err.strerror}") from None
+    except ValueError as err:
+        raise ConfigError(f"{path}: {err}") from None
+    except yaml.YAMLError as err:
+        raise ConfigError(f"{path}: not valid YAML: {err}") from None
 
 
 def show(path: FieldPath) -> str:

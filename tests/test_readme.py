@@ -60,6 +60,7 @@ def test_a_long_command_of_the_readme_is_one_rtamp_or_make_accepts(line):
     command, args = typer.main.get_command(app), argv[1:]
     ctx = command.make_context("rtamp", list(args))
     while hasattr(command, "commands"):
+        # typer's click keeps the subcommand's name apart, as _protected_args, until it invokes it
         name, command, args = command.resolve_command(ctx, [*ctx._protected_args, *ctx.args])
         ctx = command.make_context(name, list(args), parent=ctx)
 
@@ -75,6 +76,7 @@ def scratch(tmp_path) -> Iterator[tuple[Path, dict[str, str]]]:
         subprocess.run(["rtamp", "down"], cwd=tmp_path, env=env, capture_output=True, timeout=120)
 
 
+@pytest.mark.timeout(900)
 @pytest.mark.parametrize(
     "commands", [lines for long, lines in blocks() if not long], ids=lambda lines: lines[0].split(" #")[0]
 )

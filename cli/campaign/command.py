@@ -29,7 +29,7 @@ from rich.markup import escape
 from rich.progress import Progress
 
 from cli.console import NO_STACK, Table, out, print_error, print_warning, progress, refuse
-from cli.options import Robot
+from cli.options import Robot, writable_dir
 from common.errors import ConfigError
 
 if TYPE_CHECKING:
@@ -170,7 +170,9 @@ def campaign(
         int, typer.Option(min=0, help="the campaign's seed (draws and twin seeds follow from it)")
     ] = 0,
     out_dir: Annotated[
-        Path | None, typer.Option("--out", help="results and report [default: runs/campaign/<options>]")
+        Path | None, typer.Option(
+            "--out", callback=writable_dir, help="results and report [default: runs/campaign/<options>]"
+        )
     ] = None,
     as_json: Annotated[bool, typer.Option("--json", help="print the summary as one JSON object")] = False,
     timeout: Annotated[float, typer.Option(min=1.0, help="wall seconds one episode may take")] = 300.0,

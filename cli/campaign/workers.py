@@ -55,12 +55,6 @@ def _tail(text: str, lines: int = 12) -> str:
     return "\n".join(text.strip().splitlines()[-lines:])
 
 
-KEEP_EVERYTHING = ["rotate_mb=0", "rotate_s=0", "keep_mb=0", "keep_days=0"]
-"""A campaign's recordings are its evidence, each named in its results: one file per stack, never
-rotated or deleted by the stack's retention (their size is bounded by the episodes asked for, about 2 MB
-each)."""
-
-
 class _Stack:
     """One worker's stack for one group of episodes, with a bus client on it."""
 
@@ -70,7 +64,6 @@ class _Stack:
         name = f"{mode}-{time.strftime('%Y%m%d-%H%M%S', time.gmtime())}-{starts}.mcap"
         self.recording = str((run_dir / "recordings" / name).resolve())
         settings = stack_settings(episode.loaded, mode=mode, seed=episode.seed, recording=name)
-        settings["recorder"] += KEEP_EVERYTHING
         self._exit = contextlib.ExitStack()
         with _captured() as said:
             left = StackDir(run_dir)

@@ -16,6 +16,7 @@ from cli.console import Table, out, progress, refuse
 from cli.detector.collect import DEFAULT_DATA, DEFAULT_DEMOS
 from cli.detector.evaluate.command import evaluate
 from cli.detector.train import train
+from cli.options import writable_dir
 
 __all__ = ["detector_app", "register"]
 
@@ -32,7 +33,9 @@ def _size_mb(directory: Path) -> float:
 def collect(
     episodes: Annotated[int, typer.Option(min=1, help="random executions to run")] = 200,
     seed: Annotated[int, typer.Option(min=0, help="the dataset's seed: the same seed, the same data")] = 0,
-    out_dir: Annotated[Path, typer.Option("--out", help="dataset directory")] = DEFAULT_DATA,
+    out_dir: Annotated[
+        Path, typer.Option("--out", callback=writable_dir, help="dataset directory")
+    ] = DEFAULT_DATA,
     failure_rate: Annotated[
         float, typer.Option(min=0.0, max=1.0, help="chance that an episode gets an injected fault")
     ] = 0.5,
@@ -100,7 +103,9 @@ def _collect_tables(manifest: dict[str, Any]) -> None:
 def demos(
     n: Annotated[int, typer.Option("--n", min=1, help="demonstrations to record")] = 5,
     seed: Annotated[int, typer.Option(min=0, help="their seed")] = 0,
-    out_dir: Annotated[Path, typer.Option("--out", help="demonstrations directory")] = DEFAULT_DEMOS,
+    out_dir: Annotated[
+        Path, typer.Option("--out", callback=writable_dir, help="demonstrations directory")
+    ] = DEFAULT_DEMOS,
     force: Annotated[bool, typer.Option(help="replace demonstrations already in --out")] = False,
 ) -> None:
     """Pick-and-place demonstrations with varied poses and speeds, stored without labels.

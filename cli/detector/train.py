@@ -18,6 +18,7 @@ import typer
 
 from cli.console import Table, out, progress, refuse
 from cli.detector.collect import DEFAULT_DATA, DEFAULT_DEMOS
+from cli.options import writable_dir
 from services.detector.paths import MODEL_DIR
 
 __all__ = ["QUICK_DEMOS", "QUICK_EPISODES", "train"]
@@ -91,7 +92,9 @@ def train(
         ),
     ] = None,
     demos: Annotated[Path, typer.Option(help="the demonstrations (rtamp detector demos)")] = DEFAULT_DEMOS,
-    out_dir: Annotated[Path, typer.Option("--out", help="model directory to write")] = MODEL_DIR,
+    out_dir: Annotated[
+        Path, typer.Option("--out", callback=writable_dir, help="model directory to write")
+    ] = MODEL_DIR,
     seed: Annotated[int, typer.Option(min=0, help="seeds every loop (and what --quick collects)")] = 0,
     paper: Annotated[bool, typer.Option(help="the paper's counts (preset paper: hours on a CPU)")] = False,
     quick: Annotated[

@@ -26,6 +26,7 @@ from typing import Annotated
 import typer
 
 from cli.console import NO_STACK, fail, refuse
+from cli.options import writable_dir
 from common.errors import BusError, RtampError
 from services.detector.paths import DEFAULT_DEMOS, MODEL_DIR
 
@@ -52,7 +53,9 @@ def run(
     ] = "model",
     router: Annotated[str, typer.Option("--router", help="use the stack running on this router")] = "",
     robot: Annotated[str, typer.Option("--robot", help="robot name")] = "sim",
-    run_dir: Annotated[Path, typer.Option("--run-dir", help="where the stack and log go")] = DEFAULT_RUN_DIR,
+    run_dir: Annotated[
+        Path, typer.Option("--run-dir", callback=writable_dir, help="where the stack and log go")
+    ] = DEFAULT_RUN_DIR,
     verdicts: Annotated[
         str, typer.Option(help="ignore, or wait: the executor waits for each verdict")
     ] = "ignore",

@@ -15,12 +15,12 @@ from typing import NamedTuple
 
 import msgspec
 from mcap.records import Channel, Message, Metadata
-from mcap.writer import MCAP0_MAGIC
 
 from common import codec
 from common.recording.channels import KEY, RECORDING_METADATA, TYPE
 from common.recording.errors import NotARecording
 from common.recording.records import McapRecords
+from common.recording.writing import head_problem
 
 __all__ = ["Recorded", "Recording"]
 
@@ -69,13 +69,11 @@ class Recording:
 
 
 def _check_is_mcap(path: Path) -> None:
-    """Refuse at once what cannot be a recording (before a replay joins the bus for it). A file cut
-    inside MCAP's magic is a recording killed as it began, read as empty and truncated."""
+    """Refuse at once what cannot be a recording (before a replay joins the bus for it)."""
     if not path.is_file():
         raise NotARecording(f"no recording at {path}" + (" (a directory)" if path.is_dir() else ""))
-    with path.open("rb") as f:
-        head = f.read(len(MCAP0_MAGIC))
-    if not head:
+    problem = head_problem(path)
+    if problem == "empty":
         raise NotARecording(f"{path} is empty: not a recording (a recorder writes MCAP's magic first)")
-    if not MCAP0_MAGIC.startswith(head):
+    if problem == "not MCAP":
         raise NotARecording(f"{path} is not an MCAP file (it does not start with MCAP's magic bytes)")

@@ -4,10 +4,11 @@ Only recordings are ever deleted: regular ``*.mcap`` files directly in the
 directory that open with the ``rtamp.recording`` metadata record, as every
 part the recorder writes does (and a copy ``rtamp log recover`` made of one),
 so another tool's MCAP, or any other file, is left alone. The part being
-written is never deleted. A file's age is the time since it was last written
-(its mtime: for a finished part, when it was finished), and "oldest" means
-least recently written. Each deletion is logged with the file's size and age,
-so nothing vanishes unseen.
+written is never deleted, nor any file another writer holds
+(:mod:`common.recording.writing`: another recorder's current part). A file's
+age is the time since it was last written (its mtime: for a finished part,
+when it was finished), and "oldest" means least recently written. Each
+deletion is logged with the file's size and age, so nothing vanishes unseen.
 """
 
 from __future__ import annotations
@@ -24,6 +25,7 @@ from common.recording.channels import RECORDING_METADATA
 from common.recording.errors import RecordingError
 from common.recording.parts import SUFFIX
 from common.recording.records import McapRecords
+from common.recording.writing import being_written
 
 __all__ = ["Deleted", "is_recording", "prune"]
 
@@ -76,7 +78,7 @@ def _recordings(directory: Path, current: Path) -> list[_File]:
             info = path.lstat()  # a symlink is not followed: what it points at is not in the directory
         except FileNotFoundError:
             continue
-        if stat.S_ISREG(info.st_mode) and is_recording(path):
+        if stat.S_ISREG(info.st_mode) and is_recording(path) and not being_written(path):
             found.append(_File(path, info.st_size, info.st_mtime))
     return sorted(found, key=lambda f: (f.mtime_s, f.path.name))
 

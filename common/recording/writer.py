@@ -133,9 +133,13 @@ class McapLog:
             writer = foxglove.open_mcap(path, context=self._sinks.file, writer_options=self._options)
         except Exception as err:  # the SDK raises its own error types for I/O problems
             raise RecordingError(f"cannot create recording {path}: {err}") from err
-        held = WriteLock(path)
-        if self._metadata:
-            writer.write_metadata(RECORDING_METADATA, {**self._metadata, PART: str(part)})
+        try:
+            held = WriteLock(path)
+            if self._metadata:
+                writer.write_metadata(RECORDING_METADATA, {**self._metadata, PART: str(part)})
+        except Exception as err:  # the SDK's metadata write raises its own error types too
+            writer.close()
+            raise RecordingError(f"cannot start recording {path}: {err}") from err
         return writer, held
 
     def _close(self) -> None:

@@ -15,17 +15,23 @@ from typing import Literal
 
 from mcap.writer import MCAP0_MAGIC
 
-__all__ = ["State", "WriteLock", "being_written", "state_of"]
+__all__ = ["State", "WriteLock", "being_written", "head_problem", "state_of"]
 
-State = Literal["complete", "being written", "cut short"]
+State = Literal["complete", "being written", "cut short", "empty", "not MCAP"]
 
 
 class WriteLock:
-    """The writer's lock on ``path``, held until :meth:`release`."""
+    """The writer's lock on ``path``, held until :meth:`release`. Taken waiting: a reader holds its
+    shared lock only while it looks (microseconds). Between the file's creation and this lock a reader
+    would call the new part cut short: a moment as long as the lock takes."""
 
     def __init__(self, path: Path) -> None:
         self._file = path.open("rb")
-        fcntl.flock(self._file, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        try:
+            fcntl.flock(self._file, fcntl.LOCK_EX)
+        except OSError:
+            self._file.close()
+            raise
 
     def release(self) -> None:
         self._file.close()
@@ -43,7 +49,11 @@ def being_written(path: Path) -> bool:
 
 
 def state_of(path: Path) -> State:
-    """``complete`` once the file ends with MCAP's closing magic, else whether its writer still runs."""
+    """``complete`` once the file ends with MCAP's closing magic; ``empty`` or ``not MCAP`` as
+    :func:`head_problem` says; else whether its writer still runs."""
+    problem = head_problem(path)
+    if problem is not None:
+        return problem
     with path.open("rb") as f:
         size = f.seek(0, 2)
         f.seek(max(size - len(MCAP0_MAGIC), 0))
@@ -51,3 +61,13 @@ def state_of(path: Path) -> State:
     if ends_closed:
         return "complete"
     return "being written" if being_written(path) else "cut short"
+
+
+def head_problem(path: Path) -> Literal["empty", "not MCAP"] | None:
+    """What makes ``path`` no recording from its first bytes, or None: a file cut inside MCAP's magic
+    is a recording killed as it began (read as empty and cut short)."""
+    with path.open("rb") as f:
+        head = f.read(len(MCAP0_MAGIC))
+    if not head:
+        return "empty"
+    return None if MCAP0_MAGIC.startswith(head) else "not MCAP"

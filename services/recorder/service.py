@@ -97,18 +97,24 @@ class RecorderConfig(ServiceConfig, kw_only=True, forbid_unknown_fields=True):
 class _LateViewers(ServerListener):
     """Sends a live client that subscribes to a 3D view the view's latest message (``McapLog.resend``).
 
-    The SDK calls this on its own thread; an error there is logged, not raised
-    into the SDK, which has nowhere to report it.
+    The SDK calls this on its own thread, which must not wait for the recording's write lock: the
+    thread that writes holds that lock while it is inside the SDK, logging to the live server, and may
+    need what the SDK holds while it calls here. So the re-send runs on a thread of its own (a viewer
+    subscribes rarely), and an error there is logged, having nowhere else to go.
     """
 
     def __init__(self, resend: Callable[[str], None]) -> None:
         self._resend = resend
 
     def on_subscribe(self, client: Client, channel: ChannelView) -> None:
+        topic, client_id = channel.topic, client.id
+        threading.Thread(target=self._send, args=(topic, client_id), name="resend", daemon=True).start()
+
+    def _send(self, topic: str, client_id: int) -> None:
         try:
-            self._resend(channel.topic)
+            self._resend(topic)
         except Exception:  # see the class docstring
-            log.exception("cannot re-send %s to live client %d", channel.topic, client.id)
+            log.exception("cannot re-send %s to live client %d", topic, client_id)
 
 
 class RecorderService(Service[RecorderConfig]):

@@ -9,11 +9,14 @@ import subprocess
 import sys
 from pathlib import Path
 
+import pytest
+
 from common.topics import SERVICES
 
 RTAMP = str(Path(sys.executable).parent / "rtamp")
 
 
+@pytest.mark.timeout(600)
 def test_bench_up_json_gives_warm_and_cold_starts_per_service_beside_the_idle_baseline():
     args = [RTAMP, "bench", "up", "--json", "--starts", "1", "--cold-starts", "1"]
     done = subprocess.run(args, capture_output=True, text=True, timeout=600)

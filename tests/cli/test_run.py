@@ -121,7 +121,7 @@ def test_the_stack_gets_the_scenarios_scene_seed_mode_rts_and_recording():
     assert settings["executor"] == ["mode=open_loop"]
     assert settings["planner"] == ["clocked=true"]
     assert settings["reactivity"] == ["builtin_library=false", f'library=["{BUILTIN_DIR}"]']
-    assert settings["recorder"] == ["file=r.mcap"]
+    assert settings["recorder"] == ["file=r.mcap", "rotate_mb=0", "rotate_s=0", "keep_mb=0", "keep_days=0"]
 
 
 def test_scenario_check_accepts_the_shipped_files_and_refuses_a_bad_one(tmp_path):

@@ -36,7 +36,12 @@ def test_each_process_is_described_by_where_it_is_and_by_its_own_time_once_up():
     shown = startup.still_starting(now=3.0).plain.strip().split("; ")
     assert shown[0] == "3.0 s, 0/4 up"
     assert shown[1].split(", ") == [
-        "router token not seen", "twin starting 2.5 s", "planner not on the bus", "swapped token not seen"
+        "router ready",
+        "its liveliness token not seen yet",
+        "twin starting for 2.5 s",
+        "planner not on the bus yet",
+        "swapped degraded",
+        "its liveliness token not seen yet",
     ]
     startup.update(alive={"router", "swapped"}, now=3.5)
     assert startup.came_up_line("router") == "  router      ready in 0.40 s"

@@ -21,7 +21,7 @@ from cli.scenario import shipped
 from tests.e2e.episodes import check_physics, episode, scenario, shown
 
 pytestmark = pytest.mark.timeout(240)
-"""The first test also brings a stack up (up to 60 s) before its episode (up to 90 s)."""
+"""The first test also brings a stack up (within rtamp up's budget, 120 s) before its episode (90 s)."""
 
 PHYSICS = {
     "pour": [("fraction", ">=", 0.9)],

@@ -55,7 +55,7 @@ from services.reactivity.service import INPUTS
 from tests.e2e.episodes import EPISODE_WALL_S, ROBOT, scenario, shown
 
 pytestmark = pytest.mark.timeout(240)
-"""The first test also brings a stack up (up to 60 s) before its episode (up to 90 s)."""
+"""The first test also brings a stack up (within rtamp up's budget, 120 s) before its episode (90 s)."""
 
 REACTIVITY_OWN = f"rt/{ROBOT}/{REACTION.service}/"
 REPLAYED = topic_filter(exclude=(f"{REACTION.service}/*", "*/health"))

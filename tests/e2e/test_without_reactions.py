@@ -21,7 +21,7 @@ import pytest
 from tests.e2e.episodes import check_physics, episode, shown
 
 pytestmark = pytest.mark.timeout(240)
-"""The first test also brings a stack up (up to 60 s) before its episode (up to 90 s)."""
+"""The first test also brings a stack up (within rtamp up's budget, 120 s) before its episode (90 s)."""
 
 PHYSICS = {
     "pour": [("granules_spilled", ">=", 3)],

@@ -177,6 +177,9 @@ def test_up_gives_up_on_a_process_that_never_joins_the_bus_naming_it_and_stops_t
     silent = "twin=$python -c 'import time; time.sleep(600)'"
     done = stack.rtamp("up", "--router", stack.router, "--swap", silent, "--timeout", "8")
     assert done.returncode == 1, done.stderr
-    assert "twin did not come up: not on the bus yet after 8 s (--timeout)" in done.stderr
+    said = done.stderr.splitlines()[-1]
+    named = said.split("did not come up: ")[0].removeprefix("error: ").strip()
+    assert "after 8 s (--timeout)" in said and named in {"router", "recorder", "twin"}, said
+    assert named == "twin" or "twin not on the bus yet" in said, "named first, or among those still waiting"
     assert processes_mentioning(str(stack.run_dir)) == []
     assert not port_is_listening(stack.port)

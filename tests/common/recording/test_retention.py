@@ -67,6 +67,22 @@ def test_the_part_being_written_stays_even_when_it_alone_is_over_the_bound(tmp_p
     assert current.exists()
 
 
+def test_a_part_another_writer_still_writes_is_never_deleted(tmp_path):
+    other = McapLog(tmp_path / "other.mcap", metadata={"robot": "sim"})  # another recorder, still writing
+    other.write("rt/sim/twin/observed", observed(0), T0)
+    other.flush()
+    os.utime(other.path, (NOW - 30 * 24 * HOUR,) * 2)
+    current = recording(tmp_path / "now.mcap", 1, NOW)
+    try:
+        assert prune(tmp_path, current=current, keep_bytes=1, keep_age_s=60, reserve_bytes=0, now_s=NOW) == []
+        assert other.path.exists()
+    finally:
+        other.close()
+    os.utime(other.path, (NOW - 30 * 24 * HOUR,) * 2)
+    assert [d.path for d in prune(tmp_path, current=current, keep_bytes=0, keep_age_s=60, reserve_bytes=0,
+                                  now_s=NOW)] == [other.path], "closed, it goes like any old one"  # fmt: skip
+
+
 def test_only_recordings_directly_in_the_directory_are_ever_deleted(tmp_path):
     notes = tmp_path / "notes.txt"
     notes.write_text("not a recording")

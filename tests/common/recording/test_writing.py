@@ -80,3 +80,9 @@ def test_recording_list_finds_recordings_in_every_folder_below(tmp_path):
 def test_a_recording_list_of_a_folder_without_any_says_so(tmp_path: Path):
     done = runner.invoke(app, ["recording", "list", str(tmp_path)])
     assert done.exit_code == 0 and f"no recordings under {tmp_path}" in done.output
+
+
+def test_a_file_that_is_empty_or_not_mcap_says_so(tmp_path):
+    (tmp_path / "empty.mcap").write_bytes(b"")
+    (tmp_path / "text.mcap").write_bytes(b"not a recording\n")
+    assert (state_of(tmp_path / "empty.mcap"), state_of(tmp_path / "text.mcap")) == ("empty", "not MCAP")
