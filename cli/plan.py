@@ -14,9 +14,8 @@ import uuid
 from typing import Annotated
 
 import typer
-from rich.console import Console
 
-from cli.console import NO_STACK, Table, fail
+from cli.console import NO_STACK, Table, fail, out
 from cli.options import DEFAULT_ROUTER, Robot, Router, join
 from common import codec
 from common.bus import Bus
@@ -104,14 +103,12 @@ def _show_plan(plan: Plan) -> None:
     steps = [s for a in plan.actions for s in a.steps]
     total = sum(_step_s(s) for s in steps)
     goal = ", ".join(map(str, plan.goal))
-    console = Console(highlight=False)
-    console.print(
+    out.print(
         f"{plan.plan_id} (revision {plan.revision}) for [{goal}]: "
-        f"{len(plan.actions)} actions, {len(steps)} steps, {total:.2f} s",
-        markup=False,
+        f"{len(plan.actions)} actions, {len(steps)} steps, {total:.2f} s"
     )
     if plan.actions:
-        console.print(_table(plan))
+        out.print(_table(plan))
 
 
 def _show_failure(failure: PlanFailure) -> None:

@@ -258,9 +258,9 @@ def _say_detector(startup: Startup) -> None:
     if health is None:
         return
     if health.state == "ready":
-        out.print(f"detector: judging with {health.reason}", markup=False, highlight=False)
+        out.print(f"detector: judging with {health.reason}")
     else:
-        out.print(f"detector: {health.reason}; no verdicts in this run", markup=False, highlight=False)
+        out.print(f"detector: {health.reason}; no verdicts in this run")
 
 
 def _down(run_dir: Path) -> None:

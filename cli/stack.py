@@ -51,7 +51,6 @@ stack on a loaded 2-core machine must fit (``rtamp bench up`` measures it)."""
 _BUS_CLIENT = "rtamp"
 
 
-
 def tail(path: Path, lines: int) -> str:
     """The last ``lines`` lines of a text file ('' if it does not exist)."""
     try:
@@ -163,7 +162,7 @@ def _print_up(stack: StackDir, state: StackState, startup: Startup) -> None:
     """How long the start took, each process's pid and time to ready, then what is not plain ready, and
     where the logs are (paths whole, on lines of their own)."""
     took = max(startup.up_at.values(), default=0.0)
-    out.print(f"stack up in {took:.1f} s: robot {state.robot} on {state.router}", highlight=False)
+    out.print(f"stack up in {took:.1f} s: robot {state.robot} on {state.router}")
     table = Table("service", "pid", "ready in", "health", box=box.SIMPLE_HEAD)
     for info in _in_graph_order(stack, state):
         name, own = info["name"], startup.ready_s(info["name"])
@@ -173,8 +172,8 @@ def _print_up(stack: StackDir, state: StackState, startup: Startup) -> None:
     for name in state.processes:
         health = startup.health[name]
         if health.reason and health.state != "ready":
-            out.print(f"{name} is {health.state}: {health.reason}", markup=False, highlight=False)
-    out.print(f"logs: {stack.logs}/<service>.log (`rtamp logs SERVICE`)", markup=False, highlight=False)
+            out.print(f"{name} is {health.state}: {health.reason}")
+    out.print(f"logs: {stack.logs}/<service>.log (`rtamp logs SERVICE`)")
 
 
 def up(

@@ -54,14 +54,13 @@ class NotUp(RtampError):
 
 
 class Startup:
-    """What is known of each process of one start: its latest health, whether its token is seen, and
-    when it came up (monotonic seconds since the start)."""
+    """What is known of each process of one start: its latest health, and when it came up (monotonic
+    seconds since the start)."""
 
     def __init__(self, processes: list[str], began: float) -> None:
         self.processes = list(processes)
         self.began = began
         self.health: dict[str, Health] = {}
-        self.alive: set[str] = set()
         self.up_at: dict[str, float] = {}
         self._lock = threading.Lock()
 
@@ -75,7 +74,6 @@ class Startup:
         """Take the tokens seen now; the processes that came up with this call, in graph order."""
         came_up = []
         with self._lock:
-            self.alive = alive
             for name in self.waiting():
                 health = self.health.get(name)
                 if health is not None and health.state != "starting" and name in alive:

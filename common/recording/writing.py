@@ -51,13 +51,13 @@ def being_written(path: Path) -> bool:
 def state_of(path: Path) -> State:
     """``complete`` once the file ends with MCAP's closing magic; ``empty`` or ``not MCAP`` as
     :func:`head_problem` says; else whether its writer still runs."""
-    problem = head_problem(path)
-    if problem is not None:
-        return problem
     with path.open("rb") as f:
+        problem = _head_problem(f.read(len(MCAP0_MAGIC)))
         size = f.seek(0, 2)
         f.seek(max(size - len(MCAP0_MAGIC), 0))
         ends_closed = size > 2 * len(MCAP0_MAGIC) and f.read() == MCAP0_MAGIC
+    if problem is not None:
+        return problem
     if ends_closed:
         return "complete"
     return "being written" if being_written(path) else "cut short"
@@ -67,7 +67,10 @@ def head_problem(path: Path) -> Literal["empty", "not MCAP"] | None:
     """What makes ``path`` no recording from its first bytes, or None: a file cut inside MCAP's magic
     is a recording killed as it began (read as empty and cut short)."""
     with path.open("rb") as f:
-        head = f.read(len(MCAP0_MAGIC))
+        return _head_problem(f.read(len(MCAP0_MAGIC)))
+
+
+def _head_problem(head: bytes) -> Literal["empty", "not MCAP"] | None:
     if not head:
         return "empty"
     return None if MCAP0_MAGIC.startswith(head) else "not MCAP"

@@ -125,6 +125,10 @@ class Judge:
         self, bundle: Bundle | None, config: JudgeConfig = DEFAULT_CONFIG, *, robot_model: str = "openarm"
     ) -> None:
         self.bundle, self.config = bundle, config
+        if bundle is not None:  # torch, with the models: a judge without a bundle never imports it
+            from services.detector.models import probabilities
+
+            self._probabilities = probabilities
         self.features: Features = features_for(robot_model)
         if bundle is not None and bundle.features != tuple(self.features.names):
             raise CheckpointError(
@@ -305,10 +309,8 @@ class Judge:
                 label=label,
                 available=False,
             )
-        from services.detector.models import probabilities  # with a model: a judge without one needs no torch
-
         window = last_window(ex.samples, ex.model.config.window)[0]
-        p = probabilities(ex.model, execution_inputs(window, self.features.names, ex.first)[None])[0]
+        p = self._probabilities(ex.model, execution_inputs(window, self.features.names, ex.first)[None])[0]
         return DetectorVerdict(
             header,
             plan_id,

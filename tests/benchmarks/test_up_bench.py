@@ -28,4 +28,8 @@ def test_bench_up_json_gives_warm_and_cold_starts_per_service_beside_the_idle_ba
     assert figures["warm"]["result"] in ("PASS", "FAIL") and figures["warm"]["ratio_to_baseline"] > 0
     services = figures["per_service_ready_s"]
     assert all(services[f"{when}_{name}"] > 0 for when in ("warm", "cold") for name in SERVICES), services
-    assert services["slowest"] in services and figures["budget"]["result"] in ("PASS", "FAIL")
+    times = {name: s for name, s in services.items() if name.startswith(("warm_", "cold_"))}
+    assert services[services["slowest"]] == max(times.values()), services
+    starts = (figures["warm"]["median_s"], figures["cold"]["median_s"])  # one start each: the median is it
+    budget = figures["budget"]
+    assert budget["slowest_start_s"] == max(starts) and budget["result"] in ("PASS", "FAIL"), budget
