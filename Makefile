@@ -16,12 +16,15 @@ UV := $(UV_VENV)/bin/uv
 .PHONY: demo test test-perturbed bench lock clean
 
 # --no-build-isolation: the editable install builds with the setuptools from the lock, not a fresh
-# download of whatever is newest.
+# download of whatever is newest. The project's own byte code is compiled as pip compiles every other
+# package's, so that a service's start reads it even where PYTHONDONTWRITEBYTECODE is set (an edited
+# module's stale byte code is ignored and compiled again, as always).
 $(STAMP): $(LOCK) pyproject.toml
 	python3 -m venv $(VENV)
 	$(PY) -m pip install --quiet pip==$(PIP_VERSION)
 	$(PY) -m pip install --quiet --require-hashes -r $(LOCK)
 	$(PY) -m pip install --quiet --no-deps --no-build-isolation -e .
+	$(PY) -m compileall -q common services cli benchmarks
 	touch $(STAMP)
 
 demo: $(STAMP)

@@ -12,7 +12,11 @@ real stack: supervisord, the router, every service), then the stack is stopped. 
 - each service's own time from its process's start to ready (its health's ``ready_s``), median;
 - the baseline, measured in the same run: the same stack with every service swapped for one that does
   nothing (:mod:`benchmarks.idle`), the floor of this many Python processes on this bus; the ratio of
-  the warm start to it.
+  the warm start to it;
+- ``with_model``: warm starts whose detector loads a Detect Model (an untrained one of the served
+  architecture, written by this benchmark), so it imports torch; the other figures are of the stack as
+  ``make demo`` runs it, whose detector has no model and never imports torch (each start is told
+  which model directory to read, so a model a user trained does not change them).
 
 Targets (on an idle 2-core machine): the whole stack ready in at most 3 s warm and 5 s cold, each
 service in at most 3 s; and every start within ``rtamp up``'s default budget. ``busy`` runs that many
@@ -38,7 +42,7 @@ from cli import graph as graph_mod
 from cli.stack import DEFAULT_BUDGET_S, bring_up
 from cli.supervise import StackDir, stop
 from common.procs import ROOT, free_port
-from services.detector.paths import MODEL_DIR, PRETRAINED_FILE
+from services.detector.paths import PRETRAINED_FILE
 
 __all__ = ["TARGETS_S", "run"]
 
@@ -55,6 +59,27 @@ def _start(work: Path, swaps: dict[str, str] | None = None) -> dict[str, Any]:
     stop(StackDir(run_dir))
     own = {name: startup.ready_s(name) or 0.0 for name in state.processes}
     return {"stack_s": max(startup.up_at.values()), "services": own}
+
+
+def _detector_reading(model_dir: Path) -> dict[str, str]:
+    """The swap that points the stack's detector at ``model_dir``."""
+    return {"detector": f"$python -m services.detector --set model_dir={model_dir}"}
+
+
+def write_untrained_model(model_dir: Path) -> Path:
+    """A model directory holding an untrained Detect Model of the served architecture and features: its
+    start costs what a trained one's does (torch, the checkpoint), its verdicts mean nothing."""
+    from services.detector.checkpoint import Checkpoint, save_checkpoint
+    from services.detector.config import DETECT_LABELS, DetectModelConfig
+    from services.detector.features import features_for
+    from services.detector.inputs import detect_names
+    from services.detector.models import build_model
+
+    features = detect_names(tuple(features_for("openarm").names))
+    model = build_model(DetectModelConfig(n_features=len(features)))
+    checkpoint = Checkpoint(model.config, features, DETECT_LABELS, model.state_dict(), step=0)
+    save_checkpoint(model_dir / PRETRAINED_FILE, checkpoint)
+    return model_dir
 
 
 def _idle_swaps() -> dict[str, str]:
@@ -114,17 +139,25 @@ def run(*, starts: int = 5, cold_starts: int = 2, busy: int = 0) -> dict[str, di
     load_before = os.getloadavg()[0]
     with tempfile.TemporaryDirectory(prefix="rtamp-bench-up-") as tmp, _busy_loops(busy):
         work = Path(tmp)
+        no_model = _detector_reading(work / "no-model")
+        with_model = _detector_reading(write_untrained_model(work / "model"))
         cold = []
         for _ in range(cold_starts):
             evict_page_cache(roots)
-            cold.append(_start(work))
+            cold.append(_start(work, no_model))
         if not cold:
-            _start(work)  # a first start fills the page cache for the warm ones
-        warm = [_start(work) for _ in range(starts)]
+            _start(work, no_model)  # a first start fills the page cache for the warm ones
+        warm = [_start(work, no_model) for _ in range(starts)]
         baseline = [_start(work, _idle_swaps()) for _ in range(starts)]
+        modelled = [_start(work, with_model) for _ in range(starts)]
     base = _summary(baseline)
     figures: dict[str, dict[str, Any]] = {"warm": _summary(warm, "warm"), "baseline_idle_services": base}
     figures["warm"]["ratio_to_baseline"] = figures["warm"]["median_s"] / base["median_s"]
+    figures["with_model"] = _summary(modelled, "warm") | {
+        "detector_s": _per_service(modelled)["detector"],
+        "detector_target_s": TARGETS_S["service"],
+        "detector_result": _verdict(_per_service(modelled)["detector"], TARGETS_S["service"]),
+    }
     services = {f"warm_{name}": s for name, s in _per_service(warm).items()}
     if cold:
         figures["cold"] = _summary(cold, "cold")
@@ -136,7 +169,7 @@ def run(*, starts: int = 5, cold_starts: int = 2, busy: int = 0) -> dict[str, di
         "target_s": TARGETS_S["service"],
         "result": _verdict(services[slowest], TARGETS_S["service"]),
     }
-    slowest_start = max(start["stack_s"] for start in warm + cold)
+    slowest_start = max(start["stack_s"] for start in warm + cold + modelled)
     figures["budget"] = {
         "default_s": DEFAULT_BUDGET_S,
         "slowest_start_s": slowest_start,
@@ -146,6 +179,5 @@ def run(*, starts: int = 5, cold_starts: int = 2, busy: int = 0) -> dict[str, di
         "cpus": os.cpu_count() or 0,
         "busy_loops": busy,
         "load_1min_before": load_before,
-        "detector_model": (MODEL_DIR / PRETRAINED_FILE).is_file(),
     }
     return figures

@@ -94,11 +94,14 @@ def executor(
 @bench_app.command("up")
 def up(
     as_json: Annotated[bool, typer.Option("--json", help="print the figures as JSON")] = False,
-    starts: Annotated[int, typer.Option(min=1, help="warm starts (and as many of the baseline)")] = 5,
+    starts: Annotated[
+        int, typer.Option(min=1, help="warm starts (as many of the baseline, and with a model)")
+    ] = 5,
     cold_starts: Annotated[int, typer.Option(min=0, help="starts after emptying the page cache")] = 2,
     busy: Annotated[int, typer.Option(min=0, help="busy CPU loops running meanwhile (load)")] = 0,
 ) -> None:
-    """Whole stack to ready, warm and cold, per service; beside a stack of do-nothing services."""
+    """Whole stack to ready, warm and cold, per service, and with a detector model; beside a stack of
+    do-nothing services."""
     from benchmarks.up import run
 
     _show(run(starts=starts, cold_starts=cold_starts, busy=busy), as_json, "rtamp bench up")

@@ -6,6 +6,11 @@ vendor model has none: its hand sags 5 mm in 1 s at home_q), the servo gains and
 limits measured in docs/architecture.md §8, the friction cone and step that grasping
 needs, and a grasp-centre site between the fingertips (the vendor's
 ``*_ee_control_point`` sits at the wrist flange, 16 cm behind the pads).
+
+MuJoCo is imported by the functions that build a spec, not by this module: the
+processes that only need Pinocchio (planner, executor, detector) read the
+normalised model from :mod:`common.robot.cache` and never pay MuJoCo's import,
+nor the vendor package's, which imports MuJoCo to give its file's path.
 """
 
 from __future__ import annotations
@@ -14,15 +19,16 @@ import warnings
 from collections.abc import Callable, Iterator, Mapping
 from contextlib import contextmanager
 from dataclasses import dataclass, field
+from functools import cached_property
 from pathlib import Path
-from typing import NamedTuple
-
-import mujoco
-import openarm_mujoco.v2
+from typing import TYPE_CHECKING, NamedTuple
 
 from common.errors import ConfigError
 from common.messages import Pose
 from common.robot.transforms import IDENTITY, pose_to_arrays
+
+if TYPE_CHECKING:
+    import mujoco
 
 __all__ = [
     "ROBOTS",
@@ -74,13 +80,23 @@ class RobotDescription:
 
     name: str
     arms: dict[str, ArmInfo]
-    mjcf_path: Path
+    mjcf_package: str
+    """The distribution that installs the MJCF and its meshes: its files and version key the cache."""
+    locate_mjcf: Callable[[], str] = field(repr=False, compare=False)
+    """The MJCF's path, asked only when it is read (the vendor's package imports MuJoCo to say it)."""
     home_q: dict[str, float]
     servos: dict[str, ServoGains]
     grasp_sites: dict[str, tuple[str, tuple[float, float, float]]] = field(default_factory=dict)
 
+    @cached_property
+    def mjcf_path(self) -> Path:
+        """The vendor MJCF this description starts from."""
+        return Path(self.locate_mjcf())
+
     def spec(self) -> mujoco.MjSpec:
         """A fresh spec of the robot alone, with gravity compensation, servo gains and contact options."""
+        import mujoco
+
         spec = mujoco.MjSpec.from_file(str(self.mjcf_path))
         for body in spec.bodies[1:]:
             body.gravcomp = 1.0
@@ -125,6 +141,8 @@ class RobotDescription:
 
 def set_contact_options(spec: mujoco.MjSpec) -> None:
     """Elliptic cone and impratio 10 (a pinched object otherwise creeps out of the jaws), 2 ms step."""
+    import mujoco
+
     spec.option.cone = mujoco.mjtCone.mjCONE_ELLIPTIC
     spec.option.impratio = IMPRATIO
     spec.option.timestep = TIMESTEP_S
@@ -138,6 +156,8 @@ def compile_spec(spec: mujoco.MjSpec) -> mujoco.MjModel:
 
 def _set_servo(actuator: mujoco.MjsActuator, gains: ServoGains) -> None:
     """Make ``actuator`` a position servo with these gains and a symmetric force limit."""
+    import mujoco
+
     actuator.gainprm[0] = gains.kp
     actuator.biasprm[:3] = [0.0, -gains.kp, -gains.kv]
     actuator.forcelimited = mujoco.mjtLimited.mjLIMITED_TRUE
@@ -150,6 +170,8 @@ def _quiet_empty_prefix() -> Iterator[None]:
 
     The C warning would otherwise also write ``MUJOCO_LOG.TXT`` into the working directory.
     """
+    import mujoco
+
     previous = mujoco.get_mju_user_warning()
     mujoco.set_mju_user_warning(_pass_on_other_warnings)
     try:
@@ -179,13 +201,20 @@ def _openarm(finger_kp: float) -> RobotDescription:
     return RobotDescription(
         name="openarm",
         arms=arms,
-        mjcf_path=Path(openarm_mujoco.v2.openarm_bimanual_xml()),
+        mjcf_package="openarm-mujoco",
+        locate_mjcf=_openarm_bimanual_xml,
         home_q=home,
         servos=servos,
         grasp_sites={
             arm.ee_site: (f"openarm_{side}_ee_base_link", _OPENARM_GRASP_OFFSET) for side, arm in arms.items()
         },
     )
+
+
+def _openarm_bimanual_xml() -> str:
+    import openarm_mujoco.v2
+
+    return openarm_mujoco.v2.openarm_bimanual_xml()
 
 
 def _openarm_arm(side: str, sign: float) -> ArmInfo:

@@ -1,10 +1,10 @@
 """Forward and inverse kinematics of the robot on Pinocchio, from the same MJCF the twin simulates.
 
 The Pinocchio model is built from a normalised copy of the description's spec
-(:mod:`common.robot.normalise`), so joint names and q order equal MuJoCo's and
-forward kinematics agree with MuJoCo to rounding (tested to 1e-9 m). Poses in and
-out are in the world frame: the robot root sits at ``base``, as given to
-:meth:`RobotDescription.attach_to`.
+(:mod:`common.robot.normalise`, kept by :mod:`common.robot.cache`), so joint
+names and q order equal MuJoCo's and forward kinematics agree with MuJoCo to
+rounding (tested to 1e-9 m). Poses in and out are in the world frame: the
+robot root sits at ``base``, as given to :meth:`RobotDescription.attach_to`.
 
 A :class:`Kinematics` holds one ``pinocchio.Data`` scratch buffer, so one
 instance is not safe to share between threads; build one per thread.
@@ -23,8 +23,8 @@ import pinocchio as pin
 
 from common.errors import ConfigError
 from common.messages import Pose
+from common.robot.cache import normalised_robot_mjcf
 from common.robot.description import RobotDescription
-from common.robot.normalise import normalised_mjcf
 from common.robot.transforms import IDENTITY, matrix_to_pose, pose_to_matrix
 
 __all__ = ["IkResult", "Kinematics"]
@@ -247,7 +247,7 @@ def _cost(result: IkResult, orientation: bool) -> float:
 
 def _build_models(desc: RobotDescription) -> tuple[pin.Model, pin.GeometryModel]:
     """Pinocchio kinematic and collision models from a normalised copy of ``desc.spec()``."""
-    text = normalised_mjcf(desc.spec(), desc.mjcf_path.parent)
+    text = normalised_robot_mjcf(desc)
     with tempfile.TemporaryDirectory(prefix="rtamp-robot-") as folder:
         path = Path(folder) / f"{desc.name}.xml"
         path.write_text(text)

@@ -257,7 +257,7 @@ class TaskPlanner:
 
 def _read_domain(env: Environment, path: Path) -> up_model.Problem:
     try:
-        return PDDLReader(env).parse_problem(str(path))
+        return PDDLReader(env, force_up_pddl_reader=True).parse_problem(str(path))
     except (OSError, UPException, SyntaxError, ParseBaseException) as error:
         raise DomainError(f"cannot read PDDL domain {path}: {error}") from None
 
