@@ -23,7 +23,6 @@ from typing import NamedTuple
 import msgspec
 import numpy as np
 
-from common.errors import RtampError
 from common.messages import (
     PLAN_ENDS,
     PLANNER_POLICIES,
@@ -240,10 +239,8 @@ class Loop:
             self.plan_events.append(msg)
 
     def _from_runner(self, msg: msgspec.Struct) -> None:
-        if isinstance(msg, JointTrajectorySegment):
-            self._command(msg.command_id, lambda: self.sim.command_trajectory(msg.start_ns, msg.trajectory))
-        elif isinstance(msg, GripperCommand):
-            self._command(msg.command_id, lambda: self.sim.command_gripper(msg.start_ns, msg.target))
+        if isinstance(msg, (JointTrajectorySegment, GripperCommand)):
+            self._command(msg)
         elif isinstance(msg, ENGINE_INPUTS):
             self._fifo.append(("engine", msg))
             if isinstance(msg, PlanUpdateResult) and msg.status == "applied":
@@ -251,13 +248,11 @@ class Loop:
         elif isinstance(msg, PlanRequest):
             self._plan_for(msg)
 
-    def _command(self, command_id: str, apply: Callable[[], None]) -> None:
-        """As the twin service does: a refused command holds the robot and is answered."""
-        try:
-            apply()
-        except RtampError as err:
-            self.sim.hold()
-            result = CommandResult(self.header(), command_id, "refused", str(err))
+    def _command(self, command: JointTrajectorySegment | GripperCommand) -> None:
+        """As the twin service does: a command not followed is answered (the robot holds)."""
+        not_followed = self.sim.follow(command)
+        if not_followed is not None:
+            result = CommandResult(self.header(), command.command_id, *not_followed)
             self._record(result)
             self._fifo.append(("runner", result))
 

@@ -82,22 +82,28 @@ class JointTrajectorySegment(msgspec.Struct, frozen=True):
     """A sim-stamped joint trajectory the twin interpolates from ``start_ns`` on.
 
     A segment replaces whatever the named joints were following, so a splice is
-    a new segment whose first point is the current command.
+    a new segment whose first point is the current command. ``rearm`` names the
+    e-stop release (its number, :attr:`ObservedState.estop_releases`) after which
+    the sender means the robot to move again; 0 names none. After a release the
+    twin follows nothing until a command names it.
     """
 
     header: Header
     command_id: str
     start_ns: NonNegInt
     trajectory: JointTrajectory
+    rearm: NonNegInt = 0
 
 
 class GripperCommand(msgspec.Struct, frozen=True):
-    """Move a gripper to an opening, starting at sim time ``start_ns``."""
+    """Move a gripper to an opening, starting at sim time ``start_ns``; ``rearm`` as for a
+    :class:`JointTrajectorySegment`."""
 
     header: Header
     command_id: str
     start_ns: NonNegInt
     target: GripperTarget
+    rearm: NonNegInt = 0
 
 
 class TickAck(msgspec.Struct, frozen=True):

@@ -6,12 +6,13 @@ from typing import Annotated, Literal
 
 import msgspec
 
-from common.messages.base import Fact, Finite, Header, Pose, Vec3
+from common.messages.base import Fact, Finite, Header, NonNegInt, Pose, Vec3
 
 __all__ = [
     "BodyGeom",
     "BodyGeometry",
     "CommandResult",
+    "CommandStatus",
     "EpisodeRequest",
     "Injection",
     "InjectionKind",
@@ -56,6 +57,9 @@ class ObservedState(msgspec.Struct, frozen=True):
     ``tracking_error`` maps an arm to the distance (m) between its commanded
     and its measured end-effector position. ``facts`` are the symbolic facts derived from physics
     (``bound``, ``on``, ``connected``, ...); a fact absent from the list is false.
+    ``estop`` is the emergency stop pressed: the robot then follows no command.
+    ``estop_releases`` counts its releases in this episode; after one, ``armed``
+    is false until a command names that release (its ``rearm``).
     """
 
     header: Header
@@ -65,6 +69,8 @@ class ObservedState(msgspec.Struct, frozen=True):
     tracking_error: dict[str, Finite] = {}
     facts: list[Fact] = []
     estop: bool = False
+    estop_releases: NonNegInt = 0
+    armed: bool = True
 
 
 class ObjectInHandOffset(msgspec.Struct, frozen=True, tag=True):
@@ -169,12 +175,20 @@ class WorldDescription(msgspec.Struct, frozen=True):
     objects: list[ObjectDescription] = []
 
 
+CommandStatus = Literal["accepted", "refused", "held"]
+
+
 class CommandResult(msgspec.Struct, frozen=True):
-    """The twin's answer to a command it refused (or, on request, accepted): the robot holds."""
+    """The twin's answer to a command it did not follow (or, on request, accepted): the robot holds.
+
+    ``refused``: the command itself was wrong (a joint out of its limits, an unknown gripper);
+    ``held``: the command may be right, but the robot follows none now (the e-stop is pressed,
+    or it was released and no command has re-armed the robot yet).
+    """
 
     header: Header
     command_id: str
-    status: Literal["accepted", "refused"]
+    status: CommandStatus
     reason: str = ""
 
 
@@ -185,7 +199,7 @@ class EpisodeRequest(msgspec.Struct, frozen=True):
     request_id: str
     action: Literal["reset", "outcome"]
     scene: str = ""
-    seed: int | None = None
+    seed: NonNegInt | None = None
 
 
 class Outcome(msgspec.Struct, frozen=True):

@@ -11,7 +11,7 @@ The arms are either *playing* the running step or *held*: a hold is a
 constant segment at the position commanded at that instant, and it lasts while
 any hold reason stands (a pending ``geom.replan``/``symb.replan``, a latched
 ``exec.halt``, an operator pause, a lost reactivity service or twin, a
-``between_steps`` replan, the wait for a detector verdict). When the last reason
+``between_steps`` replan, the wait for a detector verdict, the e-stop seen pressed). When the last reason
 goes, the step carries on from where its clock stopped, joined from the held
 position (:mod:`services.executor.joins`). See the contract in ``README.md``.
 
@@ -21,6 +21,13 @@ meanwhile the expected state still reports the action, with no step running
 (:func:`~services.executor.expected.after_action`), so an ``action_success``
 RT sees the verdict of the action just finished, and a reaction's plan update
 replaces that action.
+
+The e-stop is the twin's (the robot controller's): while it is seen pressed the
+arms are held here too, without a command (the twin follows none: it holds where
+the e-stop stopped it, and that is where the arms are believed commanded). A
+halt whose reaction resolved while the e-stop was still seen pressed stays until
+the e-stop is seen released. After a release the first command sent names it
+(``rearm``), which is what lets the twin move the robot again.
 """
 
 from __future__ import annotations
@@ -69,13 +76,14 @@ from services.executor.preconditions import Tolerances, mismatch
 from services.executor.splice import Spliced, splice
 from services.executor.validation import RobotLimits, check_plan, check_unique_ids, check_update_actions
 
-__all__ = ["NO_REACTIVITY", "NO_TWIN", "Mode", "Runner", "RunnerConfig", "RunnerStatus", "State"]
+__all__ = ["ESTOP", "NO_REACTIVITY", "NO_TWIN", "Mode", "Runner", "RunnerConfig", "RunnerStatus", "State"]
 
 Out = list[msgspec.Struct]
 log = logging.getLogger(__name__)
 
 NO_REACTIVITY = "reactivity is not alive: no motion without its monitors"
 NO_TWIN = "the twin is not alive: nothing is commanded until it is back"
+ESTOP = "the e-stop is pressed: nothing moves until it is released"
 _HOLDING_POLICIES = frozenset({"geom.replan", "symb.replan"})
 
 
@@ -135,6 +143,10 @@ class Runner:
         self._blocked: int | None = None
         self._ended: tuple[State, str] | None = None
         self._holds = Holds()
+        self._resolved: set[str] = set()
+        """Halts whose reaction resolved while the e-stop was seen pressed: released once it is not."""
+        self._rearm = 0
+        """The e-stop release the next command names (0: the twin is armed)."""
         self._holders: dict[str, str] = {}
         self._pending: ReactionRequest | None = None
         self._pending_since = 0
@@ -239,7 +251,9 @@ class Runner:
     def _send_trajectory(self, trajectory: JointTrajectory) -> None:
         command_id = self._new_id("jc")
         self._sent.add(command_id)
-        self._out.append(JointTrajectorySegment(self._header(), command_id, self._now, trajectory))
+        self._out.append(
+            JointTrajectorySegment(self._header(), command_id, self._now, trajectory, rearm=self._rearm)
+        )
 
     def _step_event(self, event: str, reason: str = "", running: _Running | None = None) -> None:
         running = running or self._step
@@ -284,12 +298,16 @@ class Runner:
             self._go()
 
     def _stop(self) -> None:
+        self._pause()
+        if self._arms.synced:
+            self._send_trajectory(self._arms.hold(self._now))
+
+    def _pause(self) -> None:
+        """Stop the running step's clock where it is now."""
         running = self._step
         if running is not None and running.playback is not None:
             running.tau_ns = running.playback.tau(self._now)
             running.playback = None
-        if self._arms.synced:
-            self._send_trajectory(self._arms.hold(self._now))
 
     def _go(self) -> None:
         """Play the running step from its clock, unless something holds the arms."""
@@ -306,7 +324,9 @@ class Runner:
         if step.gripper is not None and not running.gripper_sent:
             command_id = self._new_id("gc")
             self._sent.add(command_id)
-            self._out.append(GripperCommand(self._header(), command_id, self._now, step.gripper))
+            self._out.append(
+                GripperCommand(self._header(), command_id, self._now, step.gripper, rearm=self._rearm)
+            )
             running.gripper_sent = True
         running.end_ns = running.playback.end_ns(_duration(step))
 
@@ -319,12 +339,27 @@ class Runner:
         self._reported.update(f.predicate for f in obs.facts)
         if not self._arms.synced or self._resync:
             self._resync_arms(obs)
+        self._follow_estop(obs)
         if self._next is not None:
             self._start_plan(self._next)
         self._check_timeouts()
         self._check_verdict_timeout()
         self._advance()
         self._out.append(self._expected())
+
+    def _follow_estop(self, obs: ObservedState) -> None:
+        """Hold while the e-stop is seen pressed (the twin holds on its own: no command); once it is seen
+        released, the halts resolved meanwhile and the e-stop's own hold go."""
+        self._rearm = 0 if obs.armed else obs.estop_releases
+        if obs.estop:
+            if self._holds.add("estop", ESTOP):
+                self._pause()
+            self._arms.sync(obs)
+            return
+        for request_id in sorted(self._resolved):
+            self._clear_halt(request_id)
+        self._resolved.clear()
+        self._release("estop")
 
     def _new_episode(self, stamp_ns: int) -> None:
         """The twin's clock went back: a new episode began (its joints, objects, time). What ran belonged
@@ -345,7 +380,7 @@ class Runner:
         commanded_before = self._arms.synced
         self._arms.sync(obs)
         self._resync = False
-        if commanded_before:
+        if commanded_before and not obs.estop:
             self._send_trajectory(self._arms.hold(self._now))
             running = self._step
             if running is not None and running.playback is not None:
@@ -541,12 +576,17 @@ class Runner:
     def _on_reaction_event(self, event: ReactionEvent) -> None:
         if self.config.mode != "reactive" or event.kind != "resolved":
             return
-        key = f"halt:{event.request_id}"
-        if key not in self._holds:
+        if f"halt:{event.request_id}" not in self._holds:
             return
+        if self._observed is not None and self._observed.estop:
+            self._resolved.add(event.request_id)
+            return
+        self._clear_halt(event.request_id)
+
+    def _clear_halt(self, request_id: str) -> None:
         if self.config.after_halt == "replan" and self._plan is not None and self._ended is None:
-            self._request_plan(f"the halt {event.request_id} cleared; asking for a new plan")
-        self._release(key)
+            self._request_plan(f"the halt {request_id} cleared; asking for a new plan")
+        self._release(f"halt:{request_id}")
 
     def _on_policy_result(self, result: PolicyResult) -> None:
         """The planner could not apply a policy (the reactivity service escalates): kept for an operator."""
@@ -721,9 +761,11 @@ class Runner:
             )
 
     def _on_command_result(self, result: CommandResult) -> None:
-        if result.status != "refused" or result.command_id not in self._sent:
+        if result.status == "accepted" or result.command_id not in self._sent:
             return
         self._resync = True
+        if result.status == "held":
+            return
         if self._plan is None or self._ended is not None:
             return
         reason = f"the twin refused {result.command_id}: {result.reason}"

@@ -7,11 +7,16 @@ back to the sender verbatim as the reason of a refusal.
 
 from common.errors import RtampError
 
-__all__ = ["CommandError", "InjectionError"]
+__all__ = ["CommandError", "HeldError", "InjectionError"]
 
 
 class CommandError(RtampError):
     """A joint trajectory or gripper command was refused; nothing changed."""
+
+
+class HeldError(RtampError):
+    """A command was not followed because the robot follows none now (e-stop pressed, or released and
+    not re-armed); the robot holds where the e-stop stopped it."""
 
 
 class InjectionError(RtampError):

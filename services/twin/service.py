@@ -30,6 +30,7 @@ from common.config import ServiceConfig
 from common.errors import ConfigError, RtampError
 from common.messages import (
     CommandResult,
+    CommandStatus,
     EpisodeRequest,
     GripperCommand,
     Injection,
@@ -86,7 +87,6 @@ class TwinConfig(ServiceConfig, kw_only=True, forbid_unknown_fields=True):
     geometry_hz: Annotated[float, msgspec.Meta(ge=0, le=500)] = 5.0
     latency_s: Annotated[float, msgspec.Meta(ge=0, le=10)] = 0.0
     noise: bool = True
-    freeze_on_estop: bool = False
     wait_warn_s: Annotated[float, msgspec.Meta(gt=0)] = 5.0
 
 
@@ -98,7 +98,7 @@ class TwinService(Service[TwinConfig]):
 
     def setup(self) -> None:
         cfg = self.config
-        self.sim = Sim(cfg.scene, cfg.seed, robot=cfg.model, freeze_on_estop=cfg.freeze_on_estop)
+        self.sim = Sim(cfg.scene, cfg.seed, robot=cfg.model)
         if not cfg.noise:
             self.sim.inject(SetNoise())
         self._steps = self._steps_per_period(cfg.observe_hz)
@@ -117,8 +117,8 @@ class TwinService(Service[TwinConfig]):
         self._world, self._outcome, self._geometry = pub(WORLD), pub(OUTCOME), pub(GEOMETRY)
         self._injection_result, self._command_result = pub(INJECTION_RESULT), pub(COMMAND_RESULT)
         queued = self._queued
-        self.bus.subscribe(JOINT_COMMAND, queued(self._on_joint_command))
-        self.bus.subscribe(GRIPPER_COMMAND, queued(self._on_gripper_command))
+        self.bus.subscribe(JOINT_COMMAND, queued(self._on_command))
+        self.bus.subscribe(GRIPPER_COMMAND, queued(self._on_command))
         self.bus.subscribe(INJECTION, queued(self._on_injection))
         self.bus.subscribe(EPISODE, queued(self._on_episode))
         if self.lockstep is not None:
@@ -199,26 +199,21 @@ class TwinService(Service[TwinConfig]):
     def _on_tick_ack(self, ack: TickAck) -> None:
         self.lockstep.ack(ack.service, ack.stamp_ns)
 
-    def _on_joint_command(self, cmd: JointTrajectorySegment) -> None:
-        self._command(cmd.command_id, lambda: self.sim.command_trajectory(cmd.start_ns, cmd.trajectory))
+    def _on_command(self, cmd: JointTrajectorySegment | GripperCommand) -> None:
+        not_followed = self.sim.follow(cmd)
+        if not_followed is not None:
+            self._answer(cmd.command_id, *not_followed)
 
-    def _on_gripper_command(self, cmd: GripperCommand) -> None:
-        self._command(cmd.command_id, lambda: self.sim.command_gripper(cmd.start_ns, cmd.target))
+    def _refuse(self, request_id: str, err: RtampError) -> None:
+        """Answer an episode request that could not be carried out."""
+        self._answer(request_id, "refused", str(err))
 
-    def _command(self, command_id: str, apply: Callable[[], None]) -> None:
-        """Apply a command; a refused one stops the robot where it is, as a real controller would."""
-        try:
-            apply()
-        except RtampError as err:
-            self.sim.hold()
-            self._refuse(command_id, err)
-
-    def _refuse(self, command_id: str, err: RtampError) -> None:
-        """Answer a command or episode request that could not be carried out; the robot holds."""
-        log.warning("refused %s: %s", command_id, err)
+    def _answer(self, command_id: str, status: CommandStatus, reason: str) -> None:
+        """Say why a command or episode request was not carried out; the robot holds."""
+        log.warning("%s %s: %s", status, command_id, reason)
         header = self._command_result.header(self.sim.time_ns)
         self._command_result.publish(
-            CommandResult(header=header, command_id=command_id, status="refused", reason=str(err))
+            CommandResult(header=header, command_id=command_id, status=status, reason=reason)
         )
 
     def _on_injection(self, msg: Injection) -> None:

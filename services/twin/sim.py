@@ -11,6 +11,12 @@ Commands and faults are checked completely before anything changes: a refused
 one raises :class:`CommandError` / :class:`InjectionError` and the robot keeps
 doing what it did (holding, if it was holding).
 
+The e-stop is the controller's, not a message's to override: pressed, it holds
+every arm joint and gripper where they are and no command is followed
+(:class:`HeldError`); released, the robot still follows nothing until a command
+re-arms it by naming that release (its ``rearm``), so a stale or stray command
+sent before the release cannot start it moving.
+
 ``RTAMP_TWIN_PERTURB=k`` (k > 0) nudges every start by perturbation number k
 (:func:`perturbation_from_env`), a stand-in for another CPU.
 """
@@ -27,12 +33,15 @@ import numpy as np
 
 from common.errors import ConfigError
 from common.messages import (
+    CommandStatus,
     Fact,
+    GripperCommand,
     GripperTarget,
     Header,
     InjectionKind,
     JointState,
     JointTrajectory,
+    JointTrajectorySegment,
     MoveObject,
     ObjectInHandOffset,
     ObservedState,
@@ -51,7 +60,7 @@ from common.robot import RobotDescription, load_robot
 from common.robot.transforms import pose_from_arrays
 from common.trajectory import Segment, Tracker
 from services.twin.commands import check_gripper, check_limits, check_trajectory
-from services.twin.errors import CommandError, InjectionError
+from services.twin.errors import CommandError, HeldError, InjectionError
 from services.twin.facts import ContactFacts
 from services.twin.geometry import RobotBodies
 from services.twin.injection import Biases, ObjectMover, checked_pose, in_hand_pose
@@ -92,9 +101,8 @@ class Sim:
     """A MuJoCo world for ``scene`` and ``seed`` with the robot at home; see the module docstring.
 
     ``noise`` applies to what :meth:`observe` reports (it lasts across resets,
-    like a setting; :class:`SetNoise` changes it). ``freeze_on_estop`` holds
-    the arms while the e-stop is pressed, like a real robot's brakes;
-    otherwise the twin only reports it. ``clear_bias_on_touch`` drops an
+    like a setting; :class:`SetNoise` changes it). ``estop``, ``estop_releases``
+    and ``armed`` are the e-stop's state (see the module docstring). ``clear_bias_on_touch`` drops an
     object's perception bias as soon as the robot touches it. ``releases``
     holds each plug's release watcher (its force, and when it let go).
     ``perturbation`` is the number read from :data:`PERTURB_ENV` when it was built.
@@ -107,12 +115,10 @@ class Sim:
         *,
         robot: str = "openarm",
         noise: Noise = DEFAULT_NOISE,
-        freeze_on_estop: bool = False,
         clear_bias_on_touch: bool = True,
     ) -> None:
         self.robot: RobotDescription = load_robot(robot)
         self.noise = noise
-        self.freeze_on_estop = freeze_on_estop
         self.clear_bias_on_touch = clear_bias_on_touch
         self.episode = 0
         self.perturbation = perturbation_from_env()
@@ -189,7 +195,7 @@ class Sim:
         self._mover = ObjectMover(self.model, self.scene)
         self._biases = Biases()
         self.releases = {link.plug: PlugRelease(self.model, link) for link in self.scene.plugs}
-        self.estop = False
+        self.estop, self.estop_releases, self.armed = False, 0, True
         self._rng = np.random.default_rng(self.scene.seed)
         mujoco.mj_step(self.model, self.data, round(self.scene.settle_s * 1e9 / self.dt_ns))
         self.data.time = 0.0
@@ -248,14 +254,30 @@ class Sim:
         mujoco.mj_forward(self.model, self.data)
         self.hold()
 
-    def command_trajectory(self, start_ns: int, trajectory: JointTrajectory) -> None:
+    def follow(self, command: JointTrajectorySegment | GripperCommand) -> tuple[CommandStatus, str] | None:
+        """Apply a command off the bus; None when it is followed, else its status and reason. A refused
+        one stops the robot where it is, as a real controller would; a held one finds it stopped."""
+        try:
+            if isinstance(command, JointTrajectorySegment):
+                self.command_trajectory(command.start_ns, command.trajectory, command.rearm)
+            else:
+                self.command_gripper(command.start_ns, command.target, command.rearm)
+        except HeldError as err:
+            return "held", str(err)
+        except CommandError as err:
+            self.hold()
+            return "refused", str(err)
+        return None
+
+    def command_trajectory(self, start_ns: int, trajectory: JointTrajectory, rearm: int = 0) -> None:
         """Follow ``trajectory`` from sim time ``start_ns`` (its ``t_ns`` are relative to that).
 
         The named joints leave what they followed at ``start_ns``; a first
         point after ``t_ns`` 0 is reached from the command in force then.
+        ``rearm`` names the e-stop release after which it may move the robot.
         """
-        self._require_commandable()
         joints, times, positions, velocities = check_trajectory(start_ns, trajectory, self._limits)
+        self._require_armed(rearm)
         if times[0] > 0:
             now = self._arms.values_at(joints, start_ns)
             times, positions = np.concatenate([[0.0], times]), np.vstack([now, positions])
@@ -263,15 +285,26 @@ class Sim:
                 velocities = np.vstack([np.zeros(len(joints)), velocities])
         self._arms.command(joints, Segment(start_ns, times, positions, velocities))
 
-    def command_gripper(self, start_ns: int, target: GripperTarget) -> None:
+    def command_gripper(self, start_ns: int, target: GripperTarget, rearm: int = 0) -> None:
         """Move gripper ``target.gripper`` to ``target.opening`` (0 closed .. 1 open) from ``start_ns``."""
-        self._require_commandable()
         check_gripper(start_ns, target, self._grippers.names)
+        self._require_armed(rearm)
         self._grippers.command([target.gripper], Segment.constant(start_ns, [target.opening]))
 
-    def _require_commandable(self) -> None:
-        if self.estop and self.freeze_on_estop:
-            raise CommandError("the e-stop is pressed: the arms are held until it is released")
+    def _require_armed(self, rearm: int) -> None:
+        """:class:`HeldError` unless the robot may move: the e-stop is not pressed, and after a release
+        the robot was re-armed (by this command naming the release, or an earlier one)."""
+        if self.estop:
+            raise HeldError("the e-stop is pressed: the robot holds and follows no command until released")
+        if self.armed:
+            return
+        if rearm != self.estop_releases:
+            named = f"it names release {rearm}" if rearm else "it names none"
+            raise HeldError(
+                f"the e-stop was released (release {self.estop_releases}): the robot follows no command"
+                f" until one re-arms it naming that release; {named}"
+            )
+        self.armed = True
 
     # -- faults ---------------------------------------------------------------------------------
 
@@ -286,15 +319,23 @@ class Sim:
                 self._mover.require(fault.object)
                 self._biases.set(fault.object, checked_pose(fault.offset, f"bias of {fault.object!r}"))
             case SetEStop():
-                self.estop = bool(fault.pressed)
-                if self.estop and self.freeze_on_estop:
-                    self.hold()
+                self._set_estop(bool(fault.pressed))
             case SetReleaseForce():
                 self._set_release_force(fault)
             case SetNoise():
                 self.noise = Noise.from_message(fault)
             case _:
                 raise InjectionError(f"unknown fault kind {type(fault).__name__}")
+
+    def _set_estop(self, pressed: bool) -> None:
+        """Pressed: hold everything where it is now. Released: count the release, disarmed until a
+        command names it."""
+        if pressed:
+            self.hold()
+            self.armed = False
+        elif self.estop:
+            self.estop_releases += 1
+        self.estop = pressed
 
     def _move_object(self, fault: MoveObject) -> None:
         self._mover.require(fault.object)
@@ -370,6 +411,8 @@ class Sim:
             tracking_error=self._tracking_error(),
             facts=facts,
             estop=self.estop,
+            estop_releases=self.estop_releases,
+            armed=self.armed,
         )
 
     def _believed_object_poses(self) -> tuple[np.ndarray, np.ndarray]:

@@ -15,10 +15,12 @@ from common.messages import (
     MESSAGE_TYPES,
     POLICIES,
     SEVERITY,
+    EpisodeRequest,
     Fact,
     Header,
     JointState,
     JointTrajectory,
+    JointTrajectorySegment,
     ObservedState,
     Pose,
     TrajectoryPoint,
@@ -97,6 +99,16 @@ def test_truncated_payload_is_a_decode_error():
     raw = codec.encode(ObservedState(header=H, joints=JointState(names=["a"], positions=[1.0])))
     with pytest.raises(DecodeError):
         codec.decode(raw[:-3], ObservedState)
+
+
+def test_a_negative_seed_or_rearm_is_refused_on_decode_naming_the_field():
+    reset = EpisodeRequest(H, "ep-1", "reset", seed=-1)
+    with pytest.raises(DecodeError, match=r"seed"):
+        codec.decode(codec.encode(reset, check=False), EpisodeRequest)
+    trajectory = JointTrajectory(["j"], [TrajectoryPoint(0, [0.0])])
+    segment = JointTrajectorySegment(H, "jc-1", 0, trajectory, rearm=-1)
+    with pytest.raises(DecodeError, match=r"rearm"):
+        codec.decode(codec.encode(segment, check=False), JointTrajectorySegment)
 
 
 def test_unknown_type_name_lists_known_types():

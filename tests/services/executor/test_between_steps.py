@@ -54,15 +54,17 @@ def test_a_coaster_moved_while_the_place_runs_goes_unseen_and_the_bottle_misses_
     assert not outcome.success and outcome.measures["bottle_coaster_distance_m"] > 0.045, outcome.measures
 
 
-def test_an_estop_pressed_across_an_action_boundary_is_waited_out_not_replanned(plan_for, make_loop):
-    """The planner plans nothing under a pressed e-stop: asking it would fail the task."""
+def test_an_estop_pressed_before_an_action_boundary_is_waited_out_not_replanned(plan_for, make_loop):
+    """The planner plans nothing under a pressed e-stop: asking it would fail the task. The arms hold
+    while it is pressed, so the step it caught finishes only after the release."""
     plan = plan_for("coaster")
     loop = make_loop("coaster", mode="between_steps")
     loop.start(plan)
     run_until_started(loop, "a0.lift")
     loop.inject(SetEStop(True))
-    assert loop.run_until(lambda: any(e.step_id == "a0.lift" for e in loop.step_events("finished")), 10.0)
-    loop.run_for(1.0)
+    loop.run_for(1.5)
+    assert not any(e.step_id == "a0.lift" for e in loop.step_events("finished"))
+    assert loop.runner.status.state == "holding" and not loop.of(PlanRequest)
     loop.inject(SetEStop(False))
     assert loop.run_until(lambda: loop.ended(plan.plan_id) is not None, 30.0)
     assert loop.ended(plan.plan_id).event == "finished"

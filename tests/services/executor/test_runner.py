@@ -5,9 +5,11 @@ from __future__ import annotations
 
 import msgspec
 import numpy as np
+import pytest
 
 from cli.loop import Loop
 from common.messages import (
+    CommandResult,
     JointTrajectorySegment,
     OperatorAnswer,
     OperatorRequest,
@@ -144,22 +146,57 @@ def test_a_halt_stays_latched_until_it_resolves_and_then_a_replan_is_asked_when_
     assert loop.outcome().success
 
 
-def test_a_command_the_twin_refuses_fails_the_step_and_the_plan(plan_for, make_loop):
+def test_a_command_the_twin_refuses_fails_the_step_and_the_plan(plan_for, make_loop, monkeypatch):
     plan = plan_for("coaster")
     loop = make_loop("coaster", mode="open_loop")
-    loop.sim.freeze_on_estop = True
-    try:
-        loop.start(plan)
-        loop.run_for(0.5)
-        loop.inject(SetEStop(True))
-        assert loop.run_until(lambda: loop.ended(plan.plan_id) is not None, 5.0)
-    finally:
-        loop.sim.freeze_on_estop = False
+    joint = "openarm_right_joint1"
+    home = loop.sim.robot.home_q[joint]
+    monkeypatch.setitem(loop.sim._limits, joint, (home - 1e-3, home + 1e-3))  # a twin whose arm moves less
+    loop.start(plan)
+    assert loop.run_until(lambda: loop.ended(plan.plan_id) is not None, 5.0)
     failed = loop.ended(plan.plan_id)
-    assert failed.event == "failed" and "the twin refused" in failed.reason and "e-stop" in failed.reason
+    assert failed.event == "failed" and "the twin refused" in failed.reason and joint in failed.reason
     (step,) = loop.step_events("failed")
-    assert step.step_id == "a0.reach" and step.reason == failed.reason
+    assert step.step_id.startswith("a0.") and step.reason == failed.reason
     assert loop.runner.status.state == "failed"
+
+
+@pytest.mark.parametrize("mode", ["open_loop", "reactive"])
+def test_in_every_mode_the_estop_holds_the_plan_and_the_first_command_after_the_release_re_arms(
+    plan_for, make_loop, mode
+):
+    plan = plan_for("coaster")
+    loop = make_loop("coaster", mode=mode, engine=mode == "reactive")
+    loop.start(plan)
+    run_until_started(loop, "a0.reach")
+    loop.run_for(0.5)
+    loop.inject(SetEStop(True))
+    loop.run_for(1.0)
+    assert loop.runner.status.state in ("holding", "halted") and loop.ended(plan.plan_id) is None
+    assert not [r for r in loop.of(CommandResult) if r.status == "refused"]
+    loop.inject(SetEStop(False))
+    released_ns = loop.now_ns
+    assert loop.run_until(lambda: loop.ended(plan.plan_id) is not None, 40.0)
+    assert loop.ended(plan.plan_id).event == "finished"
+    (first, *_) = loop.of(JointTrajectorySegment, released_ns)
+    assert first.rearm == 1, "the first command after the release names it"
+    assert loop.outcome().success
+
+
+def test_a_halt_resolved_while_the_estop_is_still_pressed_stays_until_it_is_released(plan_for, make_loop):
+    plan = plan_for("coaster")
+    loop = make_loop("coaster", mode="reactive")
+    loop.start(plan)
+    run_until_started(loop, "a0.reach")
+    loop.send(reaction(loop, "exec.halt", "rx-halt"))
+    loop.inject(SetEStop(True))
+    loop.run_for(0.3)
+    loop.send(ReactionEvent(loop.header(), "resolved", "rx-halt", policy="exec.halt"))
+    loop.run_for(0.5)
+    assert loop.runner.status.state == "halted", "the halt stays while the e-stop is pressed"
+    loop.inject(SetEStop(False))
+    loop.run_for(0.3)
+    assert loop.runner.status.state == "running", "released, the resolved halt goes and the step carries on"
 
 
 def test_nothing_is_commanded_while_the_twin_is_gone_and_the_run_carries_on_when_it_is_back(

@@ -18,7 +18,7 @@ def _fresh(sims: dict[str, Sim], scene: str) -> Sim:
     if scene not in sims:
         sims[scene] = Sim(scene, 0, noise=Noise.off())
     sim = sims[scene]
-    sim.noise, sim.freeze_on_estop, sim.clear_bias_on_touch = Noise.off(), False, True
+    sim.noise, sim.clear_bias_on_touch = Noise.off(), True
     sim.reset(seed=0)
     return sim
 

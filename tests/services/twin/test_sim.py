@@ -7,8 +7,8 @@ import numpy as np
 import pytest
 
 from common.errors import ConfigError
-from common.messages import GripperTarget, JointTrajectory, SetEStop, TrajectoryPoint
-from services.twin.errors import CommandError
+from common.messages import GripperTarget, JointTrajectory, JointTrajectorySegment, SetEStop, TrajectoryPoint
+from services.twin.errors import CommandError, HeldError
 from services.twin.facts import ContactFacts
 from services.twin.noise import Noise
 from services.twin.sim import Sim
@@ -131,18 +131,62 @@ def test_hold_stops_a_motion_where_it_is(coaster_sim):
     assert_holds(sim, arm_q(sim))
 
 
-def test_freeze_on_estop_holds_the_arms_and_refuses_commands(coaster_sim):
+def test_the_estop_holds_the_arms_and_follows_no_command_until_released_and_re_armed(coaster_sim):
     sim = coaster_sim
-    sim.freeze_on_estop = True
     sim.command_trajectory(sim.time_ns, trajectory(RIGHT, (0, home(sim)), (S, home(sim) + DELTA)))
     steps(sim, 0.3)
     sim.inject(SetEStop(pressed=True))
-    with pytest.raises(CommandError, match="e-stop is pressed"):
-        sim.command_gripper(sim.time_ns, GripperTarget("left", 0.0))
-    assert_holds(sim, arm_q(sim))
-    assert sim.observe(H).estop
+    pressed_at = arm_q(sim)
+    move = trajectory(RIGHT, (0, pressed_at), (S, home(sim)))
+    with pytest.raises(HeldError, match="e-stop is pressed"):
+        sim.command_trajectory(sim.time_ns, move)
+    with pytest.raises(HeldError, match="e-stop is pressed"):
+        sim.command_gripper(sim.time_ns, GripperTarget("left", 0.0), rearm=1)
+    assert_holds(sim, pressed_at)
+    shown = sim.observe(H)
+    assert shown.estop and not shown.armed and shown.estop_releases == 0
+
     sim.inject(SetEStop(pressed=False))
-    sim.command_gripper(sim.time_ns, GripperTarget("left", 0.0))
+    shown = sim.observe(H)
+    assert not shown.estop and not shown.armed and shown.estop_releases == 1
+    for rearm, named in ((0, "names none"), (2, "names release 2")):
+        with pytest.raises(HeldError, match=f"until one re-arms it naming that release; it {named}"):
+            sim.command_trajectory(sim.time_ns, move, rearm=rearm)
+    assert_holds(sim, pressed_at)
+    with pytest.raises(CommandError, match="unknown gripper"):
+        sim.command_gripper(sim.time_ns, GripperTarget("middle", 0.0), rearm=1)
+    assert not sim.armed, "a command the twin refuses re-arms nothing"
+    sim.command_trajectory(sim.time_ns, move, rearm=1)
+    assert sim.observe(H).armed
+    steps(sim, 1.2)
+    assert np.abs(arm_q(sim) - home(sim)).max() < 2e-3, "it moves again once re-armed"
+
+
+def test_follow_says_which_commands_were_not_followed_and_why(coaster_sim):
+    sim = coaster_sim
+    header = H
+    bad = JointTrajectorySegment(header, "jc-bad", sim.time_ns, trajectory(["elbow"], (0, [0.0])))
+    assert sim.follow(bad)[0] == "refused" and "unknown joints ['elbow']" in sim.follow(bad)[1]
+    sim.inject(SetEStop(pressed=True))
+    good = JointTrajectorySegment(header, "jc-good", sim.time_ns, trajectory(RIGHT, (0, home(sim))))
+    assert sim.follow(good)[0] == "held"
+    sim.inject(SetEStop(pressed=False))
+    assert sim.follow(good)[0] == "held"
+    assert sim.follow(msgspec.structs.replace(good, rearm=1)) is None
+
+
+def test_a_second_press_and_release_needs_the_second_release_named(coaster_sim):
+    sim = coaster_sim
+    move = trajectory(RIGHT, (0, home(sim)))
+    for release in (1, 2):
+        sim.inject(SetEStop(pressed=True))
+        sim.inject(SetEStop(pressed=False))
+        if release == 2:
+            with pytest.raises(HeldError, match="release 2"):
+                sim.command_trajectory(sim.time_ns, move, rearm=1)
+        sim.command_trajectory(sim.time_ns, move, rearm=release)
+    sim.reset()
+    assert (sim.estop_releases, sim.armed) == (0, True), "a new episode starts armed"
 
 
 def test_reset_restarts_the_same_world_and_counts_episodes(coaster_sim):
