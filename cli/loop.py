@@ -26,6 +26,7 @@ import numpy as np
 from common.messages import (
     PLAN_ENDS,
     PLANNER_POLICIES,
+    CommandLease,
     CommandResult,
     ExpectedState,
     GripperCommand,
@@ -149,6 +150,11 @@ class Loop:
             self.ctrl_times.append(self.sim.time_ns)
             self.sim.step(1)
             self.ctrl.append(self.sim.data.ctrl[self._actuators].copy())
+        expired = self.sim.take_expired()
+        if expired is not None:
+            result = CommandResult(self.header(), expired[0], "held", expired[1])
+            self._record(result)
+            self._route_all([("runner", result)])
 
     def run_until(self, done: Callable[[], bool], timeout_s: float) -> bool:
         """Tick until ``done()`` (checked after each period) or ``timeout_s`` of sim time passed."""
@@ -241,6 +247,8 @@ class Loop:
     def _from_runner(self, msg: msgspec.Struct) -> None:
         if isinstance(msg, (JointTrajectorySegment, GripperCommand)):
             self._command(msg)
+        elif isinstance(msg, CommandLease):
+            self.sim.renew(msg.until_ns)
         elif isinstance(msg, ENGINE_INPUTS):
             self._fifo.append(("engine", msg))
             if isinstance(msg, PlanUpdateResult) and msg.status == "applied":

@@ -13,6 +13,7 @@ from typing import Any, NamedTuple
 
 from common.errors import KeyError_
 from common.messages import (
+    CommandLease,
     CommandResult,
     DetectorVerdict,
     EpisodeRequest,
@@ -162,6 +163,7 @@ EXPECTED = Topic("executor", "expected", ExpectedState)
 STEP_EVENT = Topic("executor", "step_event", StepEvent)
 JOINT_COMMAND = Topic("executor", "joint_command", JointTrajectorySegment)
 GRIPPER_COMMAND = Topic("executor", "gripper_command", GripperCommand)
+COMMAND_LEASE = Topic("executor", "lease", CommandLease)
 MONITOR_COMMAND = Topic("executor", "monitor_command", MonitorCommand)
 UPDATE_RESULT = Topic("executor", "update_result", PlanUpdateResult)
 OPERATOR_REQUEST = Topic("executor", "operator_request", OperatorRequest)
@@ -194,6 +196,7 @@ TOPICS: dict[str, Topic] = {
         STEP_EVENT,
         JOINT_COMMAND,
         GRIPPER_COMMAND,
+        COMMAND_LEASE,
         MONITOR_COMMAND,
         UPDATE_RESULT,
         OPERATOR_REQUEST,

@@ -28,7 +28,7 @@ processes:
 
   twin:
     command: $python -m services.twin
-    subscribes: [executor/joint_command, executor/gripper_command, operator/injection,
+    subscribes: [executor/joint_command, executor/gripper_command, executor/lease, operator/injection,
                  operator/episode, executor/tick_ack, reactivity/tick_ack, planner/tick_ack,
                  detector/tick_ack]
     publishes:
@@ -58,6 +58,7 @@ processes:
     publishes:
       - executor/joint_command: JointTrajectorySegment
       - executor/gripper_command: GripperCommand
+      - executor/lease: CommandLease
       - executor/expected: ExpectedState
       - executor/step_event: StepEvent
       - executor/plan_event: PlanEvent

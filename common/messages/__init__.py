@@ -14,6 +14,7 @@ from common.messages.base import Fact, Finite, Header, Pose, Quat, Vec3
 from common.messages.detection import DetectorVerdict
 from common.messages.execution import (
     PLAN_ENDS,
+    CommandLease,
     ExpectedState,
     GripperCommand,
     InHand,
@@ -83,6 +84,7 @@ __all__ = [
     "Action",
     "BodyGeom",
     "BodyGeometry",
+    "CommandLease",
     "CommandResult",
     "CommandStatus",
     "DetectorVerdict",

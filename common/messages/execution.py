@@ -11,6 +11,7 @@ from common.messages.plan import GripperTarget, JointTrajectory
 
 __all__ = [
     "PLAN_ENDS",
+    "CommandLease",
     "ExpectedState",
     "GripperCommand",
     "InHand",
@@ -85,7 +86,10 @@ class JointTrajectorySegment(msgspec.Struct, frozen=True):
     a new segment whose first point is the current command. ``rearm`` names the
     e-stop release (its number, :attr:`ObservedState.estop_releases`) after which
     the sender means the robot to move again; 0 names none. After a release the
-    twin follows nothing until a command names it.
+    twin follows nothing until a command names it. ``lease_ns`` is the sim time
+    until which the twin may follow it without word from the sender (a
+    :class:`CommandLease` extends it); then the arm holds. 0 is no lease: the twin
+    on the bus refuses such a segment.
     """
 
     header: Header
@@ -93,6 +97,15 @@ class JointTrajectorySegment(msgspec.Struct, frozen=True):
     start_ns: NonNegInt
     trajectory: JointTrajectory
     rearm: NonNegInt = 0
+    lease_ns: NonNegInt = 0
+
+
+class CommandLease(msgspec.Struct, frozen=True):
+    """The executor is alive and means its arm segment to go on being followed until ``until_ns`` (sim
+    time); sent every control period, so a dead or silent executor stops the arm when the lease runs out."""
+
+    header: Header
+    until_ns: NonNegInt
 
 
 class GripperCommand(msgspec.Struct, frozen=True):

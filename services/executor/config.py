@@ -20,8 +20,11 @@ Probability = Annotated[float, msgspec.Meta(ge=0, le=1)]
 class RunnerConfig(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_fields=True):
     """How the executor runs plans.
 
-    ``max_step_rad`` is the largest change of a joint's command in one control
-    period (``control_period_s``, the twin's observe period) at a join or
+    ``lease_s`` (sim time) is how long the twin may go on following the arm
+    segment it was sent without word from the executor: every control period
+    extends it (:class:`~common.messages.CommandLease`), so a dead or silent
+    executor stops the arm within it. ``max_step_rad`` is the largest change of
+    a joint's command in one control period (``control_period_s``, the twin's observe period) at a join or
     splice; ``pending_timeout_s`` (sim time) is how long the arms wait for a
     plan update (or a ``between_steps`` plan) before an operator is asked;
     ``after_halt`` is what follows a halt whose cause cleared. The tolerances
@@ -41,6 +44,7 @@ class RunnerConfig(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_fie
     mode: Mode = "reactive"
     max_step_rad: Positive = 0.01
     control_period_s: Positive = 0.01
+    lease_s: Positive = 0.05
     pending_timeout_s: Positive = 10.0
     after_halt: Literal["resume", "replan"] = "resume"
     position_tolerance_m: Positive = 0.02
@@ -51,7 +55,7 @@ class RunnerConfig(msgspec.Struct, frozen=True, kw_only=True, forbid_unknown_fie
     verdict_threshold: Probability = 0.5
 
     def __post_init__(self) -> None:
-        for name in ("max_step_rad", "control_period_s", "pending_timeout_s", "verdict_timeout_s"):
+        for name in ("max_step_rad", "control_period_s", "lease_s", "pending_timeout_s", "verdict_timeout_s"):
             value = getattr(self, name)
             if not value > 0:
                 raise ConfigError(f"RunnerConfig.{name} must be a positive number, got {value!r}")

@@ -22,6 +22,12 @@ meanwhile the expected state still reports the action, with no step running
 RT sees the verdict of the action just finished, and a reaction's plan update
 replaces that action.
 
+Every segment sent carries a lease (``lease_s`` of sim time), and once
+anything was sent every control period extends it (a :class:`CommandLease`):
+a dead or silent executor stops the arm when the lease runs out. The twin then
+answers ``held``, and an executor that was only late holds where the twin
+stopped and carries on.
+
 The e-stop is the twin's (the robot controller's): while it is seen pressed the
 arms are held here too, without a command (the twin follows none: it holds where
 the e-stop stopped it, and that is where the arms are believed commanded). A
@@ -41,6 +47,7 @@ import msgspec
 
 from common.messages import (
     Action,
+    CommandLease,
     CommandResult,
     DetectorVerdict,
     ExpectedState,
@@ -126,6 +133,7 @@ class Runner:
         }
         self._robot = RobotLimits(arms, limits)
         self._period_ns = round(config.control_period_s * 1e9)
+        self._lease_ns = round(config.lease_s * 1e9)
         self._arms = ArmCommands(kinematics, self._period_ns, config.max_step_rad)
         self._tolerances = Tolerances(config.position_tolerance_m, config.orientation_tolerance_rad)
         self._now = 0
@@ -251,8 +259,11 @@ class Runner:
     def _send_trajectory(self, trajectory: JointTrajectory) -> None:
         command_id = self._new_id("jc")
         self._sent.add(command_id)
+        lease_ns = self._now + self._lease_ns
         self._out.append(
-            JointTrajectorySegment(self._header(), command_id, self._now, trajectory, rearm=self._rearm)
+            JointTrajectorySegment(
+                self._header(), command_id, self._now, trajectory, rearm=self._rearm, lease_ns=lease_ns
+            )
         )
 
     def _step_event(self, event: str, reason: str = "", running: _Running | None = None) -> None:
@@ -345,6 +356,8 @@ class Runner:
         self._check_timeouts()
         self._check_verdict_timeout()
         self._advance()
+        if self._sent:
+            self._out.append(CommandLease(self._header(), self._now + self._lease_ns))
         self._out.append(self._expected())
 
     def _follow_estop(self, obs: ObservedState) -> None:

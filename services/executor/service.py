@@ -42,6 +42,7 @@ from common.messages import (
 from common.robot import Kinematics, load_robot
 from common.runtime import Service, State
 from common.topics import (
+    COMMAND_LEASE,
     COMMAND_RESULT,
     EXECUTOR_PLAN_REQUEST,
     EXPECTED,
@@ -89,6 +90,7 @@ OUTPUTS = (
     PLAN_EVENT,
     JOINT_COMMAND,
     GRIPPER_COMMAND,
+    COMMAND_LEASE,
     MONITOR_COMMAND,
     UPDATE_RESULT,
     OPERATOR_REQUEST,

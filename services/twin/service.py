@@ -29,6 +29,7 @@ import msgspec
 from common.config import ServiceConfig
 from common.errors import ConfigError, RtampError
 from common.messages import (
+    CommandLease,
     CommandResult,
     CommandStatus,
     EpisodeRequest,
@@ -43,6 +44,7 @@ from common.messages import (
 )
 from common.runtime import Service, State
 from common.topics import (
+    COMMAND_LEASE,
     COMMAND_RESULT,
     EPISODE,
     GEOMETRY,
@@ -119,6 +121,7 @@ class TwinService(Service[TwinConfig]):
         queued = self._queued
         self.bus.subscribe(JOINT_COMMAND, queued(self._on_command))
         self.bus.subscribe(GRIPPER_COMMAND, queued(self._on_command))
+        self.bus.subscribe(COMMAND_LEASE, queued(self._on_lease))
         self.bus.subscribe(INJECTION, queued(self._on_injection))
         self.bus.subscribe(EPISODE, queued(self._on_episode))
         if self.lockstep is not None:
@@ -147,6 +150,9 @@ class TwinService(Service[TwinConfig]):
                 return
             self._drain()
             self.sim.step(self._steps)
+            expired = self.sim.take_expired()
+            if expired is not None:
+                self._answer(expired[0], "held", expired[1])
             if self.lockstep is None:
                 self._pacer.wait_until(self.sim.time_ns, stop)
 
@@ -203,6 +209,9 @@ class TwinService(Service[TwinConfig]):
         not_followed = self.sim.follow(cmd)
         if not_followed is not None:
             self._answer(cmd.command_id, *not_followed)
+
+    def _on_lease(self, lease: CommandLease) -> None:
+        self.sim.renew(lease.until_ns)
 
     def _refuse(self, request_id: str, err: RtampError) -> None:
         """Answer an episode request that could not be carried out."""

@@ -17,6 +17,13 @@ every arm joint and gripper where they are and no command is followed
 re-arms it by naming that release (its ``rearm``), so a stale or stray command
 sent before the release cannot start it moving.
 
+A segment off the bus (:meth:`Sim.follow`) carries a lease, which the sender
+extends every control period (:meth:`Sim.renew`); when it runs out the arm
+holds where it is, so a dead or silent executor stops it. A segment that ended
+more than :data:`MAX_BEHIND_NS` ago (made for a world long gone), starts more
+than :data:`MAX_AHEAD_NS` ahead, or leases longer than :data:`MAX_LEASE_NS` is
+refused.
+
 ``RTAMP_TWIN_PERTURB=k`` (k > 0) nudges every start by perturbation number k
 (:func:`perturbation_from_env`), a stand-in for another CPU.
 """
@@ -68,7 +75,28 @@ from services.twin.noise import Noise
 from services.twin.release import PlugRelease
 from services.twin.scenes import Scene, build_scene
 
-__all__ = ["PERTURB_ENV", "PERTURB_SIZE", "Sim", "perturbation_from_env"]
+__all__ = [
+    "MAX_AHEAD_NS",
+    "MAX_BEHIND_NS",
+    "MAX_LEASE_NS",
+    "PERTURB_ENV",
+    "PERTURB_SIZE",
+    "Sim",
+    "perturbation_from_env",
+]
+
+MAX_AHEAD_NS = 1_000_000_000
+"""The furthest (sim ns) a segment off the bus may start after now."""
+MAX_BEHIND_NS = 200_000_000
+"""The longest (sim ns) before now a segment off the bus may have ended: a sender is a control period or
+two behind the twin (a hold is a segment that ends where it starts), never this far."""
+BRAKE_STEP_FRACTION = 0.5
+"""While braking, each arm joint is damped to lose this fraction of its speed per physics step (its own
+inertia decides the damping, which keeps it stable), as far as its actuator's force limit allows."""
+BRAKE_AT_REST_RAD_S = 0.002
+"""Braking ends, and the arm holds where it is, once every arm joint is slower than this."""
+MAX_LEASE_NS = 1_000_000_000
+"""The longest (sim ns) a segment or a renewal may lease the arm for without word from its sender."""
 
 DEFAULT_NOISE = Noise()
 PERTURB_ENV = "RTAMP_TWIN_PERTURB"
@@ -163,6 +191,9 @@ class Sim:
         self._arm_joints = tuple(j for arm in arms for j in arm.joints)
         self._arm_qpos = np.array([self.model.joint(j).qposadr[0] for j in self._arm_joints])
         self._arm_ctrl = np.array([self.model.actuator(a).id for arm in arms for a in arm.actuators])
+        self._arm_dof = np.array([self.model.joint(j).dofadr[0] for j in self._arm_joints])
+        gains = [self.robot.servos[a] for arm in arms for a in arm.actuators]
+        self._servo_kp, self._servo_kv = np.array([[g.kp, g.kv] for g in gains]).T
         self._limits = {j: tuple(self.model.joint(j).range) for j in self._arm_joints}
         self._grip_ctrl = np.array([self.model.actuator(arm.gripper_actuator).id for arm in arms])
         self._grip_open = np.array([arm.gripper_open for arm in arms])
@@ -196,6 +227,10 @@ class Sim:
         self._biases = Biases()
         self.releases = {link.plug: PlugRelease(self.model, link) for link in self.scene.plugs}
         self.estop, self.estop_releases, self.armed = False, 0, True
+        self._lease_ns: int | None = None
+        self._braking = False
+        self._lease_command = ""
+        self._expired: tuple[str, int] | None = None
         self._rng = np.random.default_rng(self.scene.seed)
         mujoco.mj_step(self.model, self.data, round(self.scene.settle_s * 1e9 / self.dt_ns))
         self.data.time = 0.0
@@ -218,7 +253,11 @@ class Sim:
         model, data = self.model, self.data
         for _ in range(n):
             t = self.time_ns
+            if self._lease_ns is not None and t >= self._lease_ns:
+                self._expire(t)
             self._apply_controls(t)
+            if self._braking:
+                self._brake()
             self._mover.advance(data, t)
             mujoco.mj_step(model, data)
             self._steps += 1
@@ -233,7 +272,9 @@ class Sim:
     # -- commands -------------------------------------------------------------------------------
 
     def hold(self) -> None:
-        """Every arm joint stays where it is now, grippers at their target; pending segments are dropped."""
+        """Every arm joint stays where it is now, grippers at their target; pending segments (and their
+        lease, a stop under way) are dropped."""
+        self._lease_ns, self._braking = None, False
         now = self.time_ns
         self._arms.hold(self.data.qpos[self._arm_qpos], now)
         self._grippers.hold(self._grippers.at(now), now)
@@ -259,7 +300,8 @@ class Sim:
         one stops the robot where it is, as a real controller would; a held one finds it stopped."""
         try:
             if isinstance(command, JointTrajectorySegment):
-                self.command_trajectory(command.start_ns, command.trajectory, command.rearm)
+                lease = (command.command_id, command.lease_ns)
+                self.command_trajectory(command.start_ns, command.trajectory, command.rearm, lease)
             else:
                 self.command_gripper(command.start_ns, command.target, command.rearm)
         except HeldError as err:
@@ -269,14 +311,80 @@ class Sim:
             return "refused", str(err)
         return None
 
-    def command_trajectory(self, start_ns: int, trajectory: JointTrajectory, rearm: int = 0) -> None:
+    def _check_timing(self, start_ns: int, end_ns: int, lease_ns: int) -> None:
+        """Refuse a segment off the bus that is over, starts too far ahead or leases too long."""
+        now = self.time_ns
+        if end_ns < now - MAX_BEHIND_NS:
+            ends = end_ns * 1e-9
+            raise CommandError(
+                f"stale: the segment ended at {ends:.3f} s, more than {MAX_BEHIND_NS * 1e-9:g} s"
+                f" before now ({now * 1e-9:.3f} s)"
+            )
+        if start_ns > now + MAX_AHEAD_NS:
+            raise CommandError(
+                f"too far ahead: the segment starts at {start_ns * 1e-9:.3f} s, more than"
+                f" {MAX_AHEAD_NS * 1e-9:g} s after now ({now * 1e-9:.3f} s)"
+            )
+        self._check_lease(lease_ns)
+
+    def _check_lease(self, until_ns: int) -> None:
+        now = self.time_ns
+        if until_ns <= now:
+            raise CommandError(
+                f"no lease: it runs to {until_ns * 1e-9:.3f} s, not past now ({now * 1e-9:.3f} s)"
+            )
+        if until_ns > now + MAX_LEASE_NS:
+            raise CommandError(
+                f"lease too long: to {until_ns * 1e-9:.3f} s, more than {MAX_LEASE_NS * 1e-9:g} s after now"
+            )
+
+    def renew(self, until_ns: int) -> None:
+        """Extend the lease of the segment being followed to ``until_ns`` (never past
+        :data:`MAX_LEASE_NS` from now); after it ran out, a renewal starts nothing."""
+        if self._lease_ns is not None:
+            self._lease_ns = min(max(self._lease_ns, until_ns), self.time_ns + MAX_LEASE_NS)
+
+    def _expire(self, t_ns: int) -> None:
+        """The lease ran out: the arm holds where it is, and the service is told which segment it was."""
+        self._expired = (self._lease_command, t_ns)
+        self._lease_ns = None
+        inertia = np.empty((self.model.nv, self.model.nv))
+        mujoco.mj_fullM(self.model, self.data, inertia)
+        damping = BRAKE_STEP_FRACTION * np.diag(inertia)[self._arm_dof] / self.model.opt.timestep
+        self._brake_lead_s = np.maximum(damping - self._servo_kv, 0.0) / self._servo_kp
+        self._braking = True
+
+    def _brake(self) -> None:
+        """A controlled stop: each arm servo's set point trails its joint by the velocity that makes it a
+        damper of :data:`BRAKE_STEP_FRACTION` (no spring to rebound) until the arm is at rest, then holds."""
+        qvel = self.data.qvel[self._arm_dof]
+        if np.abs(qvel).max() < BRAKE_AT_REST_RAD_S:
+            self.hold()
+            self._apply_controls(self.time_ns)
+            return
+        self.data.ctrl[self._arm_ctrl] = self.data.qpos[self._arm_qpos] - self._brake_lead_s * qvel
+
+    def take_expired(self) -> tuple[str, str] | None:
+        """The segment whose lease ran out since the last call, and why the arm holds; None if none did."""
+        if self._expired is None:
+            return None
+        (command_id, at_ns), self._expired = self._expired, None
+        return command_id, f"the command lease ran out at {at_ns * 1e-9:.3f} s without word from its sender"
+
+    def command_trajectory(
+        self, start_ns: int, trajectory: JointTrajectory, rearm: int = 0, lease: tuple[str, int] | None = None
+    ) -> None:
         """Follow ``trajectory`` from sim time ``start_ns`` (its ``t_ns`` are relative to that).
 
         The named joints leave what they followed at ``start_ns``; a first
         point after ``t_ns`` 0 is reached from the command in force then.
-        ``rearm`` names the e-stop release after which it may move the robot.
+        ``rearm`` names the e-stop release after which it may move the robot;
+        ``lease`` (a command off the bus: its id and lease) is checked with the
+        segment's timing, and holds the arm when it runs out.
         """
         joints, times, positions, velocities = check_trajectory(start_ns, trajectory, self._limits)
+        if lease is not None:
+            self._check_timing(start_ns, start_ns + int(times[-1]), lease[1])
         self._require_armed(rearm)
         if times[0] > 0:
             now = self._arms.values_at(joints, start_ns)
@@ -284,6 +392,8 @@ class Sim:
             if velocities is not None:
                 velocities = np.vstack([np.zeros(len(joints)), velocities])
         self._arms.command(joints, Segment(start_ns, times, positions, velocities))
+        if lease is not None:
+            self._lease_command, self._lease_ns = lease
 
     def command_gripper(self, start_ns: int, target: GripperTarget, rearm: int = 0) -> None:
         """Move gripper ``target.gripper`` to ``target.opening`` (0 closed .. 1 open) from ``start_ns``."""

@@ -23,6 +23,7 @@ from tests.services.twin.scripted import H
 SETTLE_S = 0.1
 """The servos take the arm's momentum out within this much of the press."""
 STILL_RAD_S = 0.01
+LEASE_NS = 50_000_000
 
 _fraction = st.floats(0.0, 1.0)
 _segment = st.tuples(
@@ -45,7 +46,7 @@ def _apply(sim: Sim, command: tuple) -> None:
             lows, highs = np.array([sim.model.joint(j).range for j in joints]).T
             target = (lows + np.array(fractions) * (highs - lows)).tolist()
             trajectory = JointTrajectory(list(joints), [TrajectoryPoint(duration_ns + 1, target)])
-            segment = JointTrajectorySegment(H, "jc", sim.time_ns, trajectory, rearm)
+            segment = JointTrajectorySegment(H, "jc", sim.time_ns, trajectory, rearm, sim.time_ns + LEASE_NS)
             _assert_held(sim.follow(segment))
         case ("gripper", side, opening, rearm):
             command = GripperCommand(H, "gc", sim.time_ns, GripperTarget(side, opening), rearm)

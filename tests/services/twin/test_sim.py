@@ -168,7 +168,8 @@ def test_follow_says_which_commands_were_not_followed_and_why(coaster_sim):
     bad = JointTrajectorySegment(header, "jc-bad", sim.time_ns, trajectory(["elbow"], (0, [0.0])))
     assert sim.follow(bad)[0] == "refused" and "unknown joints ['elbow']" in sim.follow(bad)[1]
     sim.inject(SetEStop(pressed=True))
-    good = JointTrajectorySegment(header, "jc-good", sim.time_ns, trajectory(RIGHT, (0, home(sim))))
+    hold = trajectory(RIGHT, (0, home(sim)))
+    good = JointTrajectorySegment(header, "jc-good", sim.time_ns, hold, lease_ns=sim.time_ns + 50_000_000)
     assert sim.follow(good)[0] == "held"
     sim.inject(SetEStop(pressed=False))
     assert sim.follow(good)[0] == "held"
