@@ -149,14 +149,38 @@ def _parse_args(name: str, argv: Sequence[str] | None) -> argparse.Namespace:
 
 
 def _install_signals(stop: threading.Event, report_after_s: float) -> None:
-    def on_signal(signum: int, _frame: object) -> None:
-        log.info("received %s, stopping", signal.Signals(signum).name)
-        if not stop.is_set():
-            _report_if_still_alive(report_after_s)
-        stop.set()
+    """SIGTERM and SIGINT set ``stop`` from a thread of their own, never from the handler.
 
-    signal.signal(signal.SIGTERM, on_signal)
-    signal.signal(signal.SIGINT, on_signal)
+    A Python signal handler runs in the main thread between two bytecodes, possibly while that thread
+    holds a lock the handler would take: ``stop.set()`` there deadlocked a main thread waiting in
+    ``stop.wait()``, and logging could do the same. So the handler does nothing; the interpreter writes
+    the signal's number to a pipe (:func:`signal.set_wakeup_fd`, at C level, no lock) and a daemon thread
+    reading that pipe logs, arms the stop report and sets ``stop``.
+    """
+    read_fd, write_fd = os.pipe()
+    os.set_blocking(write_fd, False)
+    signal.set_wakeup_fd(write_fd, warn_on_full_buffer=False)
+    for signum in (signal.SIGTERM, signal.SIGINT):
+        signal.signal(signum, _ignore_here)
+    watcher = threading.Thread(
+        target=_on_signals, args=(read_fd, stop, report_after_s), name="signals", daemon=True
+    )
+    watcher.start()
+
+
+def _ignore_here(_signum: int, _frame: object) -> None:
+    """The Python-level handler: nothing (see :func:`_install_signals`)."""
+
+
+def _on_signals(read_fd: int, stop: threading.Event, report_after_s: float) -> None:
+    while True:
+        for signum in os.read(read_fd, 64):
+            if signum not in (signal.SIGTERM, signal.SIGINT):
+                continue
+            log.info("received %s, stopping", signal.Signals(signum).name)
+            if not stop.is_set():
+                _report_if_still_alive(report_after_s)
+            stop.set()
 
 
 def _report_if_still_alive(after_s: float) -> None:

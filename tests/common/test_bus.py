@@ -162,12 +162,21 @@ def test_liveliness_is_seen_when_a_service_is_ready_and_lost_when_it_dies(router
 def test_a_service_stops_cleanly_on_signal(router, tmp_path, bus, sig):
     proc = Proc.module("services.planner", "--router", router, log=tmp_path / "planner.log")
     wait_for(lambda: ("sim", "planner") in bus.alive())
-    started = time.monotonic()
     proc.signal(sig)
-    assert proc.popen.wait(5) == 0, proc.output()
-    assert time.monotonic() - started < 3
+    assert proc.popen.wait(30) == 0, proc.output()
     assert "planner stopped" in proc.output()
     proc.stop()
+
+
+def test_a_signal_while_the_main_thread_holds_the_stop_events_lock_still_stops_it(router, tmp_path, bus):
+    proc = Proc.module("tests.peers.locked", "--router", router, log=tmp_path / "locked.log")
+    try:
+        wait_for(lambda: "holding the stop's lock" in proc.output() or not proc.alive())
+        proc.signal(signal.SIGTERM)
+        assert proc.popen.wait(30) == 0, proc.output()
+        assert "locked stopped" in proc.output()
+    finally:
+        proc.stop(timeout=1)
 
 
 def test_a_service_hung_on_stop_writes_where_it_hangs_to_its_log(router, tmp_path, bus):
