@@ -196,6 +196,7 @@ class Runner:
     def on_peer(self, service: str, alive: bool) -> Out:
         """The liveliness of ``reactivity``, ``twin`` or ``planner`` changed (the fail-safe)."""
         self._out = []
+        was_alive = self._alive.get(service, alive)
         if service in self._alive:
             self._alive[service] = alive
         if service == "reactivity" and self.config.mode == "reactive":
@@ -204,10 +205,10 @@ class Runner:
             else:
                 self._hold("reactivity", NO_REACTIVITY)
         elif service == "twin":
-            if alive:
-                self._resync = True
-            else:
+            if not alive:
                 self._hold("twin", NO_TWIN)
+            elif not was_alive:
+                self._resync = True  # back after it was lost (its first token is no news): resync
         return self._flush()
 
     @property
