@@ -244,19 +244,21 @@ def _service_row(info: dict[str, Any], alive: set[str], health: dict[str, Health
         "uptime_s": info["now"] - info["start"] if running else None,
         "alive": name in alive,
         "health": {"state": h.state, "reason": h.reason} if h else None,
+        "rejected": h.rejected if h else {},
     }
 
 
 def _status_table(state: StackState, services: dict[str, dict[str, Any]]) -> Table:
     table = Table(title=f"robot {state.robot} on {state.router}, graph {state.graph}")
-    for column in ("service", "supervisor", "pid", "uptime", "alive", "health"):
+    for column in ("service", "supervisor", "pid", "uptime", "alive", "rejected", "health"):
         table.add_column(column)
     for name, row in services.items():
         health = row["health"]
         shown = "-" if health is None else " ".join(filter(None, (health["state"], health["reason"])))
         uptime = "-" if row["uptime_s"] is None else f"{row['uptime_s']:.0f} s"
         alive = Text("yes", style="green") if row["alive"] else Text("no", style="red")
-        table.add_row(name, row["state"], str(row["pid"] or "-"), uptime, alive, shown)
+        rejected = sum(n for reasons in row["rejected"].values() for n in reasons.values())
+        table.add_row(name, row["state"], str(row["pid"] or "-"), uptime, alive, str(rejected or "-"), shown)
     return table
 
 

@@ -21,9 +21,9 @@ import msgspec
 import zenoh
 
 from common import codec
-from common.errors import BusError, DecodeError
+from common.errors import BusError, DecodeError, RejectedError
 from common.messages import Header
-from common.topics import Topic, alive_key, alive_pattern
+from common.topics import Topic, alive_key, alive_pattern, topic_by_key
 
 __all__ = ["MSGPACK", "Bus", "BusConfig", "BusStats", "Publisher", "encoding_for", "schema_of"]
 
@@ -125,6 +125,7 @@ class BusStats:
         self._received: list[list[int]] = []
         self.decode_errors: Counter[str] = Counter()
         self.callback_errors: Counter[str] = Counter()
+        self._rejected: Counter[tuple[str, str]] = Counter()
 
     def receive_counter(self) -> list[int]:
         """A one-element counter for one subscription's callback to increment."""
@@ -133,10 +134,20 @@ class BusStats:
             self._received.append(cell)
         return cell
 
-    def count(self, counter: Counter[str], key: str) -> int:
+    def count(self, counter: Counter[str], key: str, reason: str) -> int:
+        """Count one sample on ``key`` that was not handled, in ``counter`` and by ``reason``."""
         with self._lock:
             counter[key] += 1
+            self._rejected[(key, reason)] += 1
             return counter[key]
+
+    def rejected(self) -> dict[str, dict[str, int]]:
+        """Samples not handled, per key and reason (``does not decode``, ``wrong type``, ...)."""
+        with self._lock:
+            out: dict[str, dict[str, int]] = {}
+            for (key, reason), n in self._rejected.items():
+                out.setdefault(key, {})[reason] = n
+            return out
 
     def totals(self) -> dict[str, int]:
         with self._lock:
@@ -145,6 +156,15 @@ class BusStats:
                 "decode_errors": sum(self.decode_errors.values()),
                 "callback_errors": sum(self.callback_errors.values()),
             }
+
+
+def _check_catalogued(key: str, schema: str) -> None:
+    """:class:`RejectedError` unless ``key`` is a catalogued topic's and ``schema`` is the type it names."""
+    topic = topic_by_key(key)
+    if topic is None:
+        raise RejectedError("not catalogued", f"{key} is not a key of the topic catalogue")
+    if topic.type.__name__ != schema:
+        raise RejectedError("wrong type", f"{key} carries {topic.type.__name__}, the sample says {schema}")
 
 
 class Publisher(Generic[M]):
@@ -235,18 +255,22 @@ class Bus:
         return self._subscribe_decoded(key_expr, decode, lambda _key, msg: callback(msg), ordered=True)
 
     def subscribe_any(
-        self, key_expr: str, callback: Callable[[str, msgspec.Struct], None]
+        self, key_expr: str, callback: Callable[[str, msgspec.Struct], None], *, catalogued: bool = False
     ) -> zenoh.Subscriber:
         """Receive ``(key, message)`` of any registered type, decoded by the type its encoding names.
 
         For the recorder and introspection, which take every topic; a sample that
         names no type, or does not decode as the one it names, is counted and skipped.
+        With ``catalogued`` a sample is taken only on a key of the topic catalogue
+        (:mod:`common.topics`) and only as the type the catalogue names for it.
         """
 
         def decode(sample: zenoh.Sample) -> msgspec.Struct:
             schema = schema_of(sample)
             if schema is None:
                 raise DecodeError(f"the encoding {sample.encoding} names no message type")
+            if catalogued:
+                _check_catalogued(str(sample.key_expr), schema)
             return codec.decode_named(sample.payload.to_bytes(), schema)
 
         return self._subscribe_decoded(key_expr, decode, callback, ordered=False)
@@ -267,9 +291,13 @@ class Bus:
             received[0] += 1
             try:
                 msg = decode(sample)
+            except RejectedError as err:
+                self._report(self.stats.decode_errors, str(sample.key_expr), f"dropped: {err}", err.reason)
+                return
             except DecodeError as err:
                 key = str(sample.key_expr)
-                self._report(self.stats.decode_errors, key, f"dropped a payload that does not decode: {err}")
+                text = f"dropped a payload that does not decode: {err}"
+                self._report(self.stats.decode_errors, key, text, "does not decode")
                 return
             try:
                 callback(str(sample.key_expr), msg)
@@ -298,7 +326,9 @@ class Bus:
                 msg = answer()
                 query.reply(key_expr, codec.encode(msg), encoding=encoding_for(type(msg)))
             except Exception as err:  # an introspection failure must not take the service down
-                self._report(self.stats.callback_errors, key_expr, f"query handler failed: {err!r}")
+                self._report(
+                    self.stats.callback_errors, key_expr, f"query handler failed: {err!r}", "handler failed"
+                )
 
         return self._declare(self.session.declare_queryable(key_expr, on_query))
 
@@ -314,7 +344,7 @@ class Bus:
                     raise DecodeError(f"the reply's encoding {sample.encoding} names no message type")
                 out.append((str(sample.key_expr), codec.decode_named(sample.payload.to_bytes(), schema)))
             except DecodeError as err:
-                self._report(self.stats.decode_errors, str(sample.key_expr), f"bad reply: {err}")
+                self._report(self.stats.decode_errors, str(sample.key_expr), f"bad reply: {err}", "bad reply")
         return out
 
     def declare_alive(self) -> None:
@@ -373,9 +403,12 @@ class Bus:
 
     def _callback_failed(self, key: str, err: Exception) -> None:
         log.error("callback for %s failed", key, exc_info=err)
-        self._report(self.stats.callback_errors, key, f"callback failed: {err!r}", logged=True)
+        text = f"callback failed: {err!r}"
+        self._report(self.stats.callback_errors, key, text, "handler failed", logged=True)
 
-    def _report(self, counter: Counter[str], key: str, text: str, *, logged: bool = False) -> None:
-        n = self.stats.count(counter, key)
+    def _report(
+        self, counter: Counter[str], key: str, text: str, reason: str, *, logged: bool = False
+    ) -> None:
+        n = self.stats.count(counter, key, reason)
         if not logged and (n <= _LOG_FIRST or n % _LOG_EVERY == 0):
             log.warning("%s on %s (%d so far)", text, key, n)

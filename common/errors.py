@@ -32,6 +32,14 @@ class DecodeError(RtampError):
     """A payload could not be decoded into its message type."""
 
 
+class RejectedError(DecodeError):
+    """A payload that decodes, but not as what its key carries: ``reason`` is the kind, for counting."""
+
+    def __init__(self, reason: str, message: str) -> None:
+        super().__init__(message)
+        self.reason = reason
+
+
 class UnknownTypeError(DecodeError):
     """A payload names a message type that is not in the registry."""
 

@@ -123,6 +123,7 @@ class _Health:
             uptime_s=time.monotonic() - self._started,
             ready_s=self.ready_s,
             counters=self._bus.stats.totals(),
+            rejected=self._bus.stats.rejected(),
         )
 
     def mark_ready(self) -> None:

@@ -14,7 +14,15 @@ import msgspec
 import msgspec.inspect as mi
 from hypothesis import strategies as st
 
-from common.messages import JointState, JointTrajectory, TrajectoryPoint
+from common.messages import (
+    BodyGeom,
+    JointState,
+    JointTrajectory,
+    ObjectDescription,
+    ObjectPart,
+    TrajectoryPoint,
+)
+from common.messages.world import SIZES
 
 __all__ = ["message", "strategy_for"]
 
@@ -101,7 +109,29 @@ def _trajectory(draw: st.DrawFn) -> JointTrajectory:
     return JointTrajectory(joint_names=joint_names, points=points)
 
 
-_SPECIAL = {JointState: _joint_state, JointTrajectory: _trajectory}
+def _sized(cls: type) -> st.SearchStrategy[Any]:
+    """A shaped type whose ``size`` holds its shape's count of non-negative numbers."""
+    info = mi.type_info(cls)
+    fields = {f.name: _from_info(f.type) for f in info.fields if f.name not in ("shape", "size")}
+    shapes = next(f.type for f in info.fields if f.name == "shape").values
+
+    @st.composite
+    def build(draw: st.DrawFn) -> Any:
+        shape = draw(st.sampled_from(shapes))
+        n = SIZES[shape]
+        size = draw(st.lists(st.floats(0, 1e6), min_size=n, max_size=n))
+        return cls(shape=shape, size=size, **{name: draw(f) for name, f in fields.items()})
+
+    return build()
+
+
+_SPECIAL = {
+    JointState: _joint_state,
+    JointTrajectory: _trajectory,
+    ObjectPart: lambda: _sized(ObjectPart),
+    ObjectDescription: lambda: _sized(ObjectDescription),
+    BodyGeom: lambda: _sized(BodyGeom),
+}
 
 
 @cache

@@ -17,7 +17,8 @@ class Health(msgspec.Struct, frozen=True):
     ``uptime_s`` counts from the process's start (its interpreter's, imports included); ``ready_s`` is
     how long it took to become ready, 0 while it is starting, so ``rtamp up`` can say where a start's
     time went. ``counters`` carries what the process counts (e.g. ``decode_errors``), so ``rtamp
-    status`` can show a service that drops bad payloads.
+    status`` can show a service that drops bad payloads; ``rejected`` counts the samples it did not
+    handle, per key and reason (``does not decode``, ``wrong type``, ``not catalogued``, ...).
     """
 
     header: Header
@@ -29,3 +30,4 @@ class Health(msgspec.Struct, frozen=True):
     uptime_s: Finite = 0.0
     ready_s: Finite = 0.0
     counters: dict[str, int] = {}
+    rejected: dict[str, dict[str, int]] = {}

@@ -140,12 +140,30 @@ class InjectionResult(msgspec.Struct, frozen=True):
     reason: str = ""
 
 
+SIZES = {"box": 3, "cylinder": 2, "sphere": 1, "capsule": 2, "mesh": 3, "compound": 3}
+"""How many numbers a shape's ``size`` holds (MuJoCo's convention; a mesh or compound: its bounding box's
+half extents)."""
+
+
+def check_size(shape: str, size: list[float], what: str) -> None:
+    """ValueError (a decode error on the wire) unless ``size`` has ``shape``'s count of numbers, none
+    negative."""
+    count = SIZES.get(shape)  # an unknown shape is refused by its Literal on the wire
+    if count is not None and len(size) != count:
+        raise ValueError(f"{what}: a {shape} has {count} size numbers, got {len(size)}: {size}")
+    if size and min(size) < 0:
+        raise ValueError(f"{what}: sizes cannot be negative, got {size}")
+
+
 class ObjectPart(msgspec.Struct, frozen=True):
     """A primitive geom of a compound object, posed in the object's frame."""
 
     shape: Literal["box", "cylinder", "sphere", "capsule"]
     size: list[Finite]
     pose: Pose
+
+    def __post_init__(self) -> None:
+        check_size(self.shape, self.size, "ObjectPart.size")
 
 
 class ObjectDescription(msgspec.Struct, frozen=True):
@@ -163,6 +181,9 @@ class ObjectDescription(msgspec.Struct, frozen=True):
     movable: bool = True
     surface: bool = False
     parts: list[ObjectPart] = []
+
+    def __post_init__(self) -> None:
+        check_size(self.shape, self.size, f"ObjectDescription {self.name!r} size")
 
 
 class WorldDescription(msgspec.Struct, frozen=True):
@@ -244,6 +265,9 @@ class BodyGeom(msgspec.Struct, frozen=True):
     size: list[Finite]
     pose: Pose
     rgba: Rgba = Rgba()
+
+    def __post_init__(self) -> None:
+        check_size(self.shape, self.size, "BodyGeom.size")
 
 
 class BodyGeometry(msgspec.Struct, frozen=True):

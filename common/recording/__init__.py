@@ -5,7 +5,7 @@ the command line (``rtamp replay``, ``rtamp recording info``, ``rtamp log
 recover``) reads it.
 """
 
-from common.recording.errors import RecordingError
+from common.recording.errors import RecordingError, ViewError
 from common.recording.parts import part_path, parts
 from common.recording.reader import Recorded, Recording
 from common.recording.recover import Recovered, recover
@@ -19,6 +19,7 @@ __all__ = [
     "Recording",
     "RecordingError",
     "Recovered",
+    "ViewError",
     "json_schema",
     "part_path",
     "parts",

@@ -22,7 +22,7 @@ from foxglove.mcap import MCAPCompression, MCAPWriteOptions, MCAPWriter
 
 from common import codec
 from common.recording.channels import KEY, MESSAGE_ENCODING, RECORDING_METADATA, SCHEMA_ENCODING, TYPE
-from common.recording.errors import RecordingError
+from common.recording.errors import RecordingError, ViewError
 from common.recording.parts import part_path
 from common.recording.schema import json_schema_bytes
 from common.recording.sinks import Outlet, Sinks
@@ -83,7 +83,11 @@ class McapLog:
         with self._lock:
             route = self._routes.get((key, type(msg))) or self._route(key, type(msg))
             route[0].log(codec.encode_json(msg), log_time_ns)
-            route[1].show(msg, log_time_ns)
+            try:
+                route[1].show(msg, log_time_ns)
+            except Exception as err:  # a message the views cannot draw is still recorded
+                name = type(msg).__name__
+                raise ViewError(f"the 3D view cannot show the {name} on {key}: {err!r}") from err
 
     def resend(self, topic: str) -> None:
         """Send the live server the latest message of the 3D view on ``topic`` again, not the file.

@@ -4,7 +4,11 @@ Zenoh calls each subscription back on its own thread; the callbacks only
 queue the decoded messages (and liveliness changes of the peers the fail-safe
 watches), and one thread (the one that calls :meth:`ExecutorService.run`)
 feeds them to the runner in arrival order and publishes what it returns, each
-on its type's topic, so the domain needs no locks. After each observed state
+on its type's topic, so the domain needs no locks. Observed states are the
+exception: the queue holds a place for the newest one, so an executor that
+falls behind a free-running twin skips to the world as it is now instead of
+working through a backlog (its command lease counts from the state it
+handles; a lockstep twin waits for each tick's ack, so there none is skipped). After each observed state
 it publishes that tick's commands and expected state and *then* its tick-ack
 (stamped with the state's sim time), so in lockstep the twin never advances
 past a tick whose commands are not out yet.
@@ -149,6 +153,29 @@ class _Peer(NamedTuple):
     alive: bool
 
 
+class _Newest:
+    """The newest observed state, taken by the worker when it gets to it: an executor that falls behind
+    a free-running twin handles the world as it is now, not a backlog of old samples (its lease is
+    counted from what it handles). A lockstep twin sends the next tick only after this one's ack, so
+    there every tick is handled."""
+
+    def __init__(self, inbox: queue.SimpleQueue) -> None:
+        self._inbox = inbox
+        self._lock = threading.Lock()
+        self._state: ObservedState | None = None
+
+    def put(self, msg: ObservedState) -> None:
+        with self._lock:
+            waiting, self._state = self._state is not None, msg
+        if not waiting:
+            self._inbox.put(self)
+
+    def take(self) -> ObservedState:
+        with self._lock:
+            state, self._state = self._state, None
+        return state
+
+
 class ExecutorService(Service[ExecutorConfig]):
     """Runs plans in sim time; degraded while the robot is held for a fail-safe, a halt, an operator,
     a failure, or after a message whose handling failed."""
@@ -158,7 +185,8 @@ class ExecutorService(Service[ExecutorConfig]):
 
     def __init__(self, config: ExecutorConfig, bus: Bus) -> None:
         super().__init__(config, bus)
-        self._inbox: queue.SimpleQueue[msgspec.Struct | _Peer] = queue.SimpleQueue()
+        self._inbox: queue.SimpleQueue[msgspec.Struct | _Peer | _Newest] = queue.SimpleQueue()
+        self._observed = _Newest(self._inbox)
         self._last_tick = -1
         self._failure = ""
 
@@ -173,7 +201,7 @@ class ExecutorService(Service[ExecutorConfig]):
             self._inbox.put(_Peer(service, False))
         self.bus.watch_alive(self._on_token, robot=cfg.robot)
         for topic in INPUTS:
-            self.bus.subscribe(topic, self._inbox.put)
+            self.bus.subscribe(topic, self._observed.put if topic is OBSERVED else self._inbox.put)
         self.bus.serve(OPERATOR_REQUEST.key(cfg.robot), self._pending_request)
         log.info("mode %s, watching the liveliness of %s", cfg.mode, ", ".join(WATCHED))
 
@@ -197,7 +225,9 @@ class ExecutorService(Service[ExecutorConfig]):
         if service in WATCHED:
             self._inbox.put(_Peer(service, alive))
 
-    def _process(self, item: msgspec.Struct | _Peer) -> None:
+    def _process(self, item: msgspec.Struct | _Peer | _Newest) -> None:
+        if isinstance(item, _Newest):
+            item = item.take()
         if isinstance(item, ObservedState) and item.header.stamp_ns == self._last_tick:
             self._ack(item.header.stamp_ns)  # re-sent by a waiting lockstep twin: handled once
             return

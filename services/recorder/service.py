@@ -32,7 +32,7 @@ from foxglove.websocket import ChannelView, Client, ServerListener
 from common.bus import Bus
 from common.config import ServiceConfig
 from common.errors import ConfigError
-from common.recording import McapLog, RecordingError, retention
+from common.recording import McapLog, RecordingError, ViewError, retention
 from common.recording.writer import DEFAULT_VIEW_RATE_HZ
 from common.runtime import Service, State, software_version
 from common.topics import robot_pattern
@@ -153,7 +153,7 @@ class RecorderService(Service[RecorderConfig]):
             raise
         self._part_opened = time.monotonic()
         self._guard(self._prune)
-        self.bus.subscribe_any(robot_pattern(self.config.robot), self._on_message)
+        self.bus.subscribe_any(robot_pattern(self.config.robot), self._on_message, catalogued=True)
 
     def run(self, stop: threading.Event) -> None:
         while not stop.wait(self.config.flush_period_s):
@@ -170,8 +170,12 @@ class RecorderService(Service[RecorderConfig]):
         return "ready", ""
 
     def _on_message(self, key: str, msg: msgspec.Struct) -> None:
+        """Record one message; one the views cannot show is counted by the bus (its handler failed)
+        and the recording goes on, while a write that fails degrades the service (see _failed)."""
         try:
             self.mcap.write(key, msg, time.time_ns())
+        except ViewError:
+            raise
         except Exception as err:  # see _failed
             self._failed(err)
 

@@ -20,9 +20,10 @@ from common.messages import (
     Vec3,
 )
 from common.procs import ROOT
-from common.recording import McapLog, Recording, RecordingError
+from common.recording import McapLog, Recording, RecordingError, ViewError
 from common.recording.channels import DERIVED, KEY, TYPE
 from common.recording.parts import part_path, parts
+from common.recording.views import RobotViews
 
 T0 = 1_700_000_000_000_000_000
 
@@ -61,6 +62,21 @@ def test_messages_read_back_equal_in_order_with_keys_and_log_times(tmp_path):
     assert [r.log_time_ns for r in got] == [T0 + i * 1_000_000 for i in range(len(sent))]
     assert not rec.truncated
     assert rec.metadata == {"robot": "sim", "part": "0"}
+
+
+def test_a_message_the_views_cannot_show_is_recorded_all_the_same(tmp_path, monkeypatch):
+    def cannot(*_args) -> None:
+        raise IndexError("list index out of range")
+
+    path = tmp_path / "a.mcap"
+    with McapLog(path, metadata={"robot": "sim"}, view_rate_hz=0) as log:
+        monkeypatch.setattr(RobotViews, "show", cannot)
+        said = r"cannot show the ObservedState on rt/sim/twin/observed.*IndexError"
+        with pytest.raises(ViewError, match=said):
+            log.write("rt/sim/twin/observed", observed(1), T0)
+        monkeypatch.undo()
+        log.write("rt/sim/twin/observed", observed(2), T0 + 1)
+    assert [r.message().header.seq for r in Recording(path).messages()] == [1, 2]
 
 
 def test_select_keeps_only_the_keys_it_accepts(tmp_path):

@@ -153,7 +153,7 @@ def test_unknown_objects_and_bad_requests_are_named(scene_start, kinematics):
 
 def test_an_object_without_a_collision_shape_is_refused_naming_it(scene_start, kinematics):
     world = world_of(scene_start, "plug")
-    flat = msgspec.structs.replace(world.objects[0], shape="box", size=[0.1])
+    flat = msgspec.structs.replace(world.objects[0], shape="box", size=[0.1, 0.1, 0.0])
     with pytest.raises(
         MalformedObjectError, match=rf"object '{flat.name}' .*box needs 3 positive size values"
     ):

@@ -9,16 +9,18 @@ from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
 
+import msgspec
 import pytest
 from mcap.reader import make_reader
 
 from benchmarks.payloads import observed_state
-from common.bus import Bus
-from common.messages import Header, ObservedState, StepEvent
+from common import codec
+from common.bus import Bus, encoding_for
+from common.messages import Header, ObservedState, Pose, StepEvent, WorldDescription
 from common.procs import Proc, wait_for
 from common.recording import Recording
 from common.recording.parts import part_path, parts
-from common.topics import OBSERVED, STEP_EVENT, health_topic
+from common.topics import OBSERVED, STEP_EVENT, WORLD, health_topic
 
 FLUSH_PERIOD_S = 1.0
 
@@ -116,6 +118,41 @@ def test_undecodable_payloads_are_counted_in_health_and_not_recorded(bus, record
         r.message().header.seq for r in Recording(tmp_path / "rec.mcap").messages() if "observed" in r.key
     ]
     assert seqs == [7]
+
+
+def test_only_the_catalogued_type_is_recorded_on_each_key_the_rest_counted_by_key_and_reason(
+    bus, recorder, tmp_path
+):
+    steps_as_observed = bus.session.declare_publisher(OBSERVED.key("sim"), encoding=encoding_for(StepEvent))
+    step = StepEvent(header=Header("sim", 0, 0), plan_id="p", revision=0, action_id="a", step_id="s",
+                     event="finished")  # fmt: skip
+    steps_as_observed.put(codec.encode(step))
+    uncatalogued = bus.session.declare_publisher("rt/sim/stranger/thing", encoding=encoding_for(StepEvent))
+    uncatalogued.put(codec.encode(step))
+    world = bus.publisher(WORLD)
+    empty = WorldDescription(Header("sim", 0, 0), scene="plug", seed=0, robot="openarm")
+    world.publish(empty)
+    box = {"name": "table", "shape": "box", "size": [0.5], "pose": msgspec.to_builtins(Pose())}
+    world.put_raw(msgspec.msgpack.encode({**msgspec.to_builtins(empty), "objects": [box]}))
+    bus.publisher(OBSERVED).publish(observed(7))
+
+    def rejected() -> dict:
+        replies = bus.query(health_topic("recorder").key("sim"))
+        return replies[0][1].rejected if replies else {}
+
+    wait_for(lambda: len(rejected()) == 3, timeout=30)
+    assert rejected() == {
+        OBSERVED.key("sim"): {"wrong type": 1},
+        "rt/sim/stranger/thing": {"not catalogued": 1},
+        WORLD.key("sim"): {"does not decode": 1},
+    }
+    health = bus.query(health_topic("recorder").key("sim"))[0][1]
+    assert health.state == "ready", health.reason
+    assert recorder.stop() == 0
+    got = list(Recording(tmp_path / "rec.mcap").messages())
+    assert [r.message().header.seq for r in got if r.key == OBSERVED.key("sim")] == [7]
+    assert not [r for r in got if "stranger" in r.key]
+    assert [type(r.message()) for r in got if r.key == WORLD.key("sim")] == [WorldDescription]
 
 
 def test_refuses_to_start_over_an_existing_recording(router, tmp_path):
