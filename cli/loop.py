@@ -248,7 +248,7 @@ class Loop:
         if isinstance(msg, (JointTrajectorySegment, GripperCommand)):
             self._command(msg)
         elif isinstance(msg, CommandLease):
-            self.sim.renew(msg.until_ns)
+            self.sim.renew(msg.for_ns)
         elif isinstance(msg, ENGINE_INPUTS):
             self._fifo.append(("engine", msg))
             if isinstance(msg, PlanUpdateResult) and msg.status == "applied":

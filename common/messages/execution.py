@@ -86,10 +86,10 @@ class JointTrajectorySegment(msgspec.Struct, frozen=True):
     a new segment whose first point is the current command. ``rearm`` names the
     e-stop release (its number, :attr:`ObservedState.estop_releases`) after which
     the sender means the robot to move again; 0 names none. After a release the
-    twin follows nothing until a command names it. ``lease_ns`` is the sim time
-    until which the twin may follow it without word from the sender (a
-    :class:`CommandLease` extends it); then the arm holds. 0 is no lease: the twin
-    on the bus refuses such a segment.
+    twin follows nothing until a command names it. ``lease_ns`` is how long
+    (sim ns, from when the twin takes it) the twin may follow it without further
+    word from the sender (each :class:`CommandLease` extends it); then the arm
+    holds. 0 is no lease: the twin on the bus refuses such a segment.
     """
 
     header: Header
@@ -101,11 +101,12 @@ class JointTrajectorySegment(msgspec.Struct, frozen=True):
 
 
 class CommandLease(msgspec.Struct, frozen=True):
-    """The executor is alive and means its arm segment to go on being followed until ``until_ns`` (sim
-    time); sent every control period, so a dead or silent executor stops the arm when the lease runs out."""
+    """The executor is alive and means its arm segment to go on being followed for ``for_ns`` (sim ns)
+    from when the twin takes this; sent every control period, so a dead or silent executor stops the arm
+    when the lease runs out. Counted from arrival, a lease does not shrink with the bus's delay."""
 
     header: Header
-    until_ns: NonNegInt
+    for_ns: NonNegInt
 
 
 class GripperCommand(msgspec.Struct, frozen=True):

@@ -260,7 +260,7 @@ class Runner:
     def _send_trajectory(self, trajectory: JointTrajectory) -> None:
         command_id = self._new_id("jc")
         self._sent.add(command_id)
-        lease_ns = self._now + self._lease_ns
+        lease_ns = self._lease_ns
         self._out.append(
             JointTrajectorySegment(
                 self._header(), command_id, self._now, trajectory, rearm=self._rearm, lease_ns=lease_ns
@@ -358,7 +358,7 @@ class Runner:
         self._check_verdict_timeout()
         self._advance()
         if self._sent:
-            self._out.append(CommandLease(self._header(), self._now + self._lease_ns))
+            self._out.append(CommandLease(self._header(), self._lease_ns))
         self._out.append(self._expected())
 
     def _follow_estop(self, obs: ObservedState) -> None:

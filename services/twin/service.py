@@ -211,7 +211,7 @@ class TwinService(Service[TwinConfig]):
             self._answer(cmd.command_id, *not_followed)
 
     def _on_lease(self, lease: CommandLease) -> None:
-        self.sim.renew(lease.until_ns)
+        self.sim.renew(lease.for_ns)
 
     def _refuse(self, request_id: str, err: RtampError) -> None:
         """Answer an episode request that could not be carried out."""

@@ -17,9 +17,10 @@ every arm joint and gripper where they are and no command is followed
 re-arms it by naming that release (its ``rearm``), so a stale or stray command
 sent before the release cannot start it moving.
 
-A segment off the bus (:meth:`Sim.follow`) carries a lease, which the sender
-extends every control period (:meth:`Sim.renew`); when it runs out the arm
-holds where it is, so a dead or silent executor stops it. A segment that ended
+A segment off the bus (:meth:`Sim.follow`) carries a lease, how long it may be
+followed from when it is taken, which the sender renews every control period
+(:meth:`Sim.renew`); when it runs out the arm is braked to rest and held, so a
+dead or silent executor stops it. A segment that ended
 more than :data:`MAX_BEHIND_NS` ago (made for a world long gone), starts more
 than :data:`MAX_AHEAD_NS` ahead, or leases longer than :data:`MAX_LEASE_NS` is
 refused.
@@ -96,7 +97,7 @@ inertia decides the damping, which keeps it stable), as far as its actuator's fo
 BRAKE_AT_REST_RAD_S = 0.002
 """Braking ends, and the arm holds where it is, once every arm joint is slower than this."""
 MAX_LEASE_NS = 1_000_000_000
-"""The longest (sim ns) a segment or a renewal may lease the arm for without word from its sender."""
+"""The longest (sim ns) a segment or a renewal may lease the arm for without further word from its sender."""
 
 DEFAULT_NOISE = Noise()
 PERTURB_ENV = "RTAMP_TWIN_PERTURB"
@@ -327,22 +328,19 @@ class Sim:
             )
         self._check_lease(lease_ns)
 
-    def _check_lease(self, until_ns: int) -> None:
-        now = self.time_ns
-        if until_ns <= now:
+    def _check_lease(self, for_ns: int) -> None:
+        if for_ns <= 0:
+            raise CommandError("no lease: a segment off the bus must say how long it may be followed")
+        if for_ns > MAX_LEASE_NS:
             raise CommandError(
-                f"no lease: it runs to {until_ns * 1e-9:.3f} s, not past now ({now * 1e-9:.3f} s)"
-            )
-        if until_ns > now + MAX_LEASE_NS:
-            raise CommandError(
-                f"lease too long: to {until_ns * 1e-9:.3f} s, more than {MAX_LEASE_NS * 1e-9:g} s after now"
+                f"lease too long: {for_ns * 1e-9:.3f} s, more than {MAX_LEASE_NS * 1e-9:g} s without word"
             )
 
-    def renew(self, until_ns: int) -> None:
-        """Extend the lease of the segment being followed to ``until_ns`` (never past
-        :data:`MAX_LEASE_NS` from now); after it ran out, a renewal starts nothing."""
+    def renew(self, for_ns: int) -> None:
+        """Extend the lease of the segment being followed to ``for_ns`` from now (at most
+        :data:`MAX_LEASE_NS`); after it ran out, a renewal starts nothing."""
         if self._lease_ns is not None:
-            self._lease_ns = min(max(self._lease_ns, until_ns), self.time_ns + MAX_LEASE_NS)
+            self._lease_ns = max(self._lease_ns, self.time_ns + min(for_ns, MAX_LEASE_NS))
 
     def _expire(self, t_ns: int) -> None:
         """The lease ran out: the arm holds where it is, and the service is told which segment it was."""
@@ -393,7 +391,7 @@ class Sim:
                 velocities = np.vstack([np.zeros(len(joints)), velocities])
         self._arms.command(joints, Segment(start_ns, times, positions, velocities))
         if lease is not None:
-            self._lease_command, self._lease_ns = lease
+            self._lease_command, self._lease_ns = lease[0], self.time_ns + lease[1]
 
     def command_gripper(self, start_ns: int, target: GripperTarget, rearm: int = 0) -> None:
         """Move gripper ``target.gripper`` to ``target.opening`` (0 closed .. 1 open) from ``start_ns``."""

@@ -22,7 +22,7 @@ import pytest
 from common.bus import Bus, BusConfig
 from common.messages import Fact, Health, ObservedState, PlanRequest
 from common.procs import ROOT, free_port, port_is_listening, wait_for
-from common.topics import COMMAND_LEASE, COMMAND_RESULT, OBSERVED, PLAN_REQUEST, SERVICES, health_topic
+from common.topics import COMMAND_RESULT, OBSERVED, PLAN_REQUEST, SERVICES, health_topic
 from tests.fakes.twin import MARK
 
 RTAMP = str(Path(sys.executable).parent / "rtamp")
@@ -185,14 +185,17 @@ def test_up_gives_up_on_a_process_that_never_joins_the_bus_naming_it_and_stops_t
     assert not port_is_listening(stack.port)
 
 
-def test_an_executor_stopped_mid_motion_leaves_the_arm_still_within_100_ms_of_its_last_lease(stack):
+LEASE_NS = 50_000_000
+"""The executor's default lease (``lease_s``)."""
+
+
+def test_an_executor_stopped_mid_motion_leaves_the_arm_still_within_100_ms_of_its_last_word(stack):
     """SIGSTOP (a silent executor: alive, its leases no longer sent) while the arm moves: the twin brakes
-    the arm when the lease runs out, says so (``held``), and every observed joint speed is below 0.01 rad/s
-    from 100 ms (sim) after the executor's last lease on. Then the executor is let go again."""
+    the arm when the lease (50 ms from the last word) runs out and says so (``held``), and every observed
+    joint speed is below 0.01 rad/s from 100 ms (sim) after the last word on. Then the executor goes on."""
     stack.up("--scene", "coaster")
-    leases, observed, held = [], [], []
+    observed, held = [], []
     with stack.bus() as bus:
-        bus.subscribe(COMMAND_LEASE, leases.append)
         bus.subscribe(OBSERVED, observed.append)
         bus.subscribe(COMMAND_RESULT, lambda r: held.append(r) if r.status == "held" else None)
         wait_for(lambda: every_service_ready(stack), timeout=60)
@@ -204,15 +207,15 @@ def test_an_executor_stopped_mid_motion_leaves_the_arm_still_within_100_ms_of_it
         os.kill(executor, signal.SIGSTOP)
         try:
             wait_for(lambda: bool(held), timeout=30)
-            last_lease_ns = max(lease.header.stamp_ns for lease in leases)
+            last_word_ns = held[0].header.stamp_ns - LEASE_NS
             seen_until = held[0].header.stamp_ns + 300_000_000
             wait_for(lambda: observed[-1].header.stamp_ns >= seen_until, timeout=30)
         finally:
             os.kill(executor, signal.SIGCONT)
-    later = [o for o in observed if o.header.stamp_ns >= last_lease_ns + 100_000_000]
-    assert later, "observed states after the last lease"
+    later = [o for o in observed if o.header.stamp_ns >= last_word_ns + 100_000_000]
+    assert later, "observed states after the executor fell silent"
     fastest = max(_arm_speed(o) for o in later)
-    assert fastest < 0.01, f"an arm joint moved at {fastest:.4f} rad/s 100 ms after the last lease"
+    assert fastest < 0.01, f"an arm joint moved at {fastest:.4f} rad/s 100 ms after the executor fell silent"
     assert "lease ran out" in held[0].reason
 
 

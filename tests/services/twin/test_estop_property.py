@@ -46,7 +46,7 @@ def _apply(sim: Sim, command: tuple) -> None:
             lows, highs = np.array([sim.model.joint(j).range for j in joints]).T
             target = (lows + np.array(fractions) * (highs - lows)).tolist()
             trajectory = JointTrajectory(list(joints), [TrajectoryPoint(duration_ns + 1, target)])
-            segment = JointTrajectorySegment(H, "jc", sim.time_ns, trajectory, rearm, sim.time_ns + LEASE_NS)
+            segment = JointTrajectorySegment(H, "jc", sim.time_ns, trajectory, rearm, LEASE_NS)
             _assert_held(sim.follow(segment))
         case ("gripper", side, opening, rearm):
             command = GripperCommand(H, "gc", sim.time_ns, GripperTarget(side, opening), rearm)

@@ -18,12 +18,12 @@ STILL_WITHIN_NS = 100_000_000
 
 def _move(sim) -> JointTrajectorySegment:
     motion = trajectory(RIGHT, (0, home(sim)), (S // 2, home(sim) + DELTA))
-    return JointTrajectorySegment(H, "jc-move", sim.time_ns, motion, lease_ns=sim.time_ns + LEASE_NS)
+    return JointTrajectorySegment(H, "jc-move", sim.time_ns, motion, lease_ns=LEASE_NS)
 
 
 def _period(sim, renew: bool) -> None:
     if renew:
-        sim.renew(sim.time_ns + LEASE_NS)
+        sim.renew(LEASE_NS)
     sim.step(PERIOD_NS // sim.dt_ns)
 
 
@@ -66,9 +66,9 @@ def test_segments_without_a_lease_too_long_a_lease_or_stale_are_refused(coaster_
     now, motion = sim.time_ns, trajectory(RIGHT, (0, home(sim)))
     cases = {
         "no lease": JointTrajectorySegment(H, "a", now, motion),
-        "lease too long": JointTrajectorySegment(H, "b", now, motion, lease_ns=now + MAX_LEASE_NS + 1),
-        "stale": JointTrajectorySegment(H, "c", now - 500_000_000, motion, lease_ns=now + LEASE_NS),
-        "too far ahead": JointTrajectorySegment(H, "d", now + 2 * S, motion, lease_ns=now + LEASE_NS),
+        "lease too long": JointTrajectorySegment(H, "b", now, motion, lease_ns=MAX_LEASE_NS + 1),
+        "stale": JointTrajectorySegment(H, "c", now - 500_000_000, motion, lease_ns=LEASE_NS),
+        "too far ahead": JointTrajectorySegment(H, "d", now + 2 * S, motion, lease_ns=LEASE_NS),
     }
     for reason, segment in cases.items():
         status, said = sim.follow(segment)

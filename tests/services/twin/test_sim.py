@@ -169,7 +169,7 @@ def test_follow_says_which_commands_were_not_followed_and_why(coaster_sim):
     assert sim.follow(bad)[0] == "refused" and "unknown joints ['elbow']" in sim.follow(bad)[1]
     sim.inject(SetEStop(pressed=True))
     hold = trajectory(RIGHT, (0, home(sim)))
-    good = JointTrajectorySegment(header, "jc-good", sim.time_ns, hold, lease_ns=sim.time_ns + 50_000_000)
+    good = JointTrajectorySegment(header, "jc-good", sim.time_ns, hold, lease_ns=50_000_000)
     assert sim.follow(good)[0] == "held"
     sim.inject(SetEStop(pressed=False))
     assert sim.follow(good)[0] == "held"
