@@ -29,6 +29,7 @@ from common import codec
 from common.bus import Bus, BusConfig, encoding_for
 from common.messages import ObservedState
 from common.procs import PYTHON, Proc, private_router, wait_for
+from common.topics import OBSERVED
 
 __all__ = ["run"]
 
@@ -115,20 +116,22 @@ def _throughput(bus: Bus, router: str, work: Path, typed: bool, count: int) -> d
 
 
 def _recorder(bus: Bus, router: str, work: Path, count: int) -> dict[str, float]:
-    """Messages per second the recorder writes to MCAP, and how many it lost (must be 0)."""
+    """Messages per second the recorder writes to MCAP, and how many it lost (must be 0): the twin's
+    observed state, on its own key (the recorder takes only what the topic catalogue names)."""
     out = work / "recordings"
     args = [PYTHON, "-m", "services.recorder", "--router", router]
     args += ["--set", f"directory={out}", "--set", "file=bench.mcap"]
     with Proc(args, work / "recorder.log") as rec:
         _wait_alive(bus, "recorder")
-        pub = bus.publisher(FLOOD)
+        pub = bus.publisher(OBSERVED)
         for m in [observed_state(i) for i in range(count)]:
             pub.publish(m)
         time.sleep(1.5)
         rec.signal(signal.SIGTERM)
         rec.popen.wait(30)
     with open(out / "bench.mcap", "rb") as f:
-        times = [m.log_time for _s, ch, m in make_reader(f).iter_messages() if ch.topic == FLOOD.key("sim")]
+        key = OBSERVED.key("sim")
+        times = [m.log_time for _s, ch, m in make_reader(f).iter_messages() if ch.topic == key]
     span_s = (times[-1] - times[0]) / 1e9 if len(times) > 1 else 0.0
     return {
         "msgs_per_s": len(times) / span_s if span_s else 0.0,

@@ -141,6 +141,12 @@ class BusStats:
             self._rejected[(key, reason)] += 1
             return counter[key]
 
+    def reject(self, key: str, reason: str) -> int:
+        """Count one message on ``key`` a service decoded but would not take (its queue full, ...)."""
+        with self._lock:
+            self._rejected[(key, reason)] += 1
+            return self._rejected[(key, reason)]
+
     def rejected(self) -> dict[str, dict[str, int]]:
         """Samples not handled, per key and reason (``does not decode``, ``wrong type``, ...)."""
         with self._lock:

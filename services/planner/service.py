@@ -36,10 +36,19 @@ that goes wrong while answering is a fault of the planner: the request is still
 answered (layer ``internal``, or ``not_applicable`` with ``internal error: ...``
 for a reaction) naming the exception, the traceback goes to the log, and the
 health turns ``degraded`` naming the request.
+
+The queue is bounded: at most ``max_queued`` requests wait, and one more is
+answered at once (``input`` failure, or ``not_applicable``: "the planner is
+busy"), counted in health's ``rejected``. A free-running planner answers a
+request that waited longer than ``max_wait_s`` "expired" instead of planning
+from a world that has moved on (a clocked one never does: sim time stands
+still while it works, so nothing ages). A flood of requests therefore costs a
+bounded queue and a bounded wait, and the planner is idle again once it stops.
 """
 
 from __future__ import annotations
 
+import functools
 import logging
 import queue
 import threading
@@ -108,7 +117,9 @@ class PlannerConfig(ServiceConfig, kw_only=True, forbid_unknown_fields=True):
     ``budget_s`` bounds the motion planner's search per request (wall time);
     ``twin_timeout_s`` is how long (wall time) the twin may be silent before
     requests are refused instead of planned from an old state; ``max_plans``
-    is how many plans (the latest revision of each) are held for reactions.
+    is how many plans (the latest revision of each) are held for reactions;
+    ``max_queued`` how many requests may wait, ``max_wait_s`` (wall time, free
+    running only) how long one may wait before it is answered expired.
     ``clocked``: a lockstep twin waits for this planner's tick-acks (it lists it
     in its ``clocked``): observed states and world descriptions are then taken in
     order with the requests, a request is solved from the state that came before
@@ -122,6 +133,8 @@ class PlannerConfig(ServiceConfig, kw_only=True, forbid_unknown_fields=True):
     budget_s: Annotated[float, msgspec.Meta(gt=0, le=600)] = 5.0
     twin_timeout_s: Annotated[float, msgspec.Meta(gt=0, le=3600)] = 3.0
     max_plans: Annotated[int, msgspec.Meta(ge=1, le=100_000)] = 64
+    max_queued: Annotated[int, msgspec.Meta(ge=1, le=10_000)] = 16
+    max_wait_s: Annotated[float, msgspec.Meta(gt=0, le=3600)] = 10.0
 
 
 class Failure(NamedTuple):
@@ -203,6 +216,13 @@ class PlanStore:
         return f"unknown plan {plan_id!r}; plans held, most recently used first: {held or 'none yet'}"
 
 
+class _Waiting(NamedTuple):
+    """A request in the queue and when it arrived (``time.monotonic()``)."""
+
+    request: PlanRequest | ReactionRequest
+    at: float
+
+
 class _Heard(NamedTuple):
     """The newest message of one twin topic and when it arrived (``time.monotonic()``)."""
 
@@ -218,7 +238,9 @@ class PlannerService(Service[PlannerConfig]):
 
     def __init__(self, config: PlannerConfig, bus: Bus) -> None:
         super().__init__(config, bus)
-        self._inbox: queue.SimpleQueue[_Heard | PlanRequest | ReactionRequest] = queue.SimpleQueue()
+        self._inbox: queue.SimpleQueue[_Heard | _Waiting] = queue.SimpleQueue()
+        self._waiting = 0
+        self._waiting_lock = threading.Lock()
         self.held = PlanStore(config.max_plans)
         self._observed: _Heard | None = None
         self._world: _Heard | None = None
@@ -239,8 +261,8 @@ class PlannerService(Service[PlannerConfig]):
         self.planner = HybridPlanner(cfg.model, seed=cfg.seed, budget_s=cfg.budget_s)
         self.policies = Policies(self.planner)
         log.info("hybrid planner for %s built in %.2f s", cfg.model, time.perf_counter() - started)
-        self.bus.subscribe(PLAN_REQUEST, self._inbox.put)
-        self.bus.subscribe(EXECUTOR_PLAN_REQUEST, self._inbox.put)
+        for topic in (PLAN_REQUEST, EXECUTOR_PLAN_REQUEST):
+            self.bus.subscribe(topic, functools.partial(self._queue, key=topic.key(cfg.robot)))
         self.bus.subscribe(REACTION, self._on_reaction)
 
     def run(self, stop: threading.Event) -> None:
@@ -252,7 +274,37 @@ class PlannerService(Service[PlannerConfig]):
             if isinstance(item, _Heard):
                 self._take(item)
             else:
-                self.handle(item)
+                with self._waiting_lock:
+                    self._waiting -= 1
+                self._handle_waited(item)
+
+    def _queue(self, request: PlanRequest | ReactionRequest, key: str) -> None:
+        """Queue a request, or answer it at once when ``max_queued`` already wait (zenoh's thread)."""
+        with self._waiting_lock:
+            full = self._waiting >= self.config.max_queued
+            if not full:
+                self._waiting += 1
+        if not full:
+            self._inbox.put(_Waiting(request, time.monotonic()))
+            return
+        self.bus.stats.reject(key, "queue full")
+        limit = self.config.max_queued
+        self._refuse(request, f"the planner is busy: {limit} requests wait already (max_queued); ask later")
+
+    def _handle_waited(self, waiting: _Waiting) -> None:
+        """Answer a request from the queue, or say it expired if it waited too long (free running)."""
+        waited, limit = time.monotonic() - waiting.at, self.config.max_wait_s
+        if not self.config.clocked and waited > limit:
+            why = f"expired: it waited {waited:.1f} s for the planner (max_wait_s {limit:g})"
+            self._refuse(waiting.request, why)
+            return
+        self.handle(waiting.request)
+
+    def _refuse(self, request: PlanRequest | ReactionRequest, why: str) -> None:
+        if isinstance(request, ReactionRequest):
+            self._result(request, "not_applicable", why, self._observed)
+        else:
+            self._fail(request, Failure("input"), why, self._observed)
 
     def _take(self, heard: _Heard) -> None:
         """(Clocked) the newest observed state or world; an observed state's tick is acknowledged,
@@ -303,7 +355,7 @@ class PlannerService(Service[PlannerConfig]):
     def _on_reaction(self, msg: ReactionRequest) -> None:
         """Queue the reactions the planner answers; the executor handles the other policies."""
         if msg.policy in PLANNER_POLICIES:
-            self._inbox.put(msg)
+            self._queue(msg, REACTION.key(self.config.robot))
 
     def _answer(self, request: PlanRequest) -> None:
         started = time.perf_counter()

@@ -368,7 +368,13 @@ def planner_here(router, bus) -> Iterator[PlannerService]:
     """A planner service running in this process on the test's router, fed the coaster scene's start
     (the twin's observed state and world, published by the test), so a fault can be injected into it;
     clocked, as a lockstep twin runs it (the module's other planner runs free beside a free twin)."""
-    config = PlannerConfig(bus=BusConfig(router=router), twin_timeout_s=600.0, clocked=True)
+    with running_here(router, bus, clocked=True) as service:
+        yield service
+
+
+@contextlib.contextmanager
+def running_here(router: str, bus: Bus, **settings) -> Iterator[PlannerService]:
+    config = PlannerConfig(bus=BusConfig(router=router), twin_timeout_s=600.0, **settings)
     sim = Sim("coaster", 0)
     sim.inject(SetNoise())
     header = Header("sim", 0, sim.time_ns)
@@ -443,3 +449,53 @@ def test_each_observed_tick_is_acked_once_every_request_before_it_is_answered(pl
         ("plan", before.header.stamp_ns),
         ("ack", after.header.stamp_ns),
     ]
+
+
+def _blocked_planning(service: PlannerService, monkeypatch) -> threading.Event:
+    """Make the service's planner wait on the returned event before each plan: a planner that is slow."""
+    go, plan = threading.Event(), service.planner.plan
+
+    def slow(*args, **kwargs):
+        go.wait(timeout=60)
+        return plan(*args, **kwargs)
+
+    monkeypatch.setattr(service.planner, "plan", slow)
+    return go
+
+
+def test_a_flood_of_requests_gets_a_bounded_queue_the_rest_answered_busy_at_once_and_counted(
+    router, bus, monkeypatch
+):
+    answers = Answers(bus)
+    with running_here(router, bus, clocked=True, max_queued=4) as service:
+        go = _blocked_planning(service, monkeypatch)
+        for i in range(12):
+            ask(bus, f"r-flood-{i}", ON_COASTER)
+        wait_for(lambda: len(_flood_answers(answers)) >= 7, timeout=ANSWER_S)
+        busy = "the planner is busy: 4 requests wait"
+        assert all(isinstance(a, PlanFailure) and busy in a.reason for a in _flood_answers(answers))
+        go.set()
+        for i in range(12):
+            answers.wait(f"r-flood-{i}")
+        planned = [i for i in range(12) if isinstance(answers.get(f"r-flood-{i}"), Plan)]
+        assert 4 <= len(planned) <= 5, planned  # the one being planned, and the four that waited
+        rejected = service.bus.stats.rejected()[PLAN_REQUEST.key("sim")]
+        assert rejected == {"queue full": 12 - len(planned)}
+
+
+def _flood_answers(answers: Answers) -> list[msgspec.Struct]:
+    return [a for i in range(12) if (a := answers.get(f"r-flood-{i}")) is not None]
+
+
+def test_a_free_running_planner_answers_a_request_that_waited_too_long_expired(router, bus, monkeypatch):
+    answers = Answers(bus)
+    with running_here(router, bus, max_wait_s=0.5) as service:
+        go = _blocked_planning(service, monkeypatch)
+        ask(bus, "r-first", ON_COASTER)
+        ask(bus, "r-waits", ON_COASTER)
+        time.sleep(1.0)  # the second request waits longer than max_wait_s behind the first
+        go.set()
+        assert isinstance(answers.wait("r-first"), Plan)
+        expired = answers.wait("r-waits")
+    assert isinstance(expired, PlanFailure) and expired.layer == "input"
+    assert expired.reason.startswith("expired: it waited") and "max_wait_s 0.5" in expired.reason
