@@ -21,9 +21,17 @@ from common.topics import Topic
 
 __all__ = ["FLOOD", "PING", "PONG", "peer_name"]
 
-PING = {True: Topic("bench", "ping", ObservedState), False: Topic("bench", "raw_ping", ObservedState)}
-PONG = {True: Topic("bench", "pong", ObservedState), False: Topic("bench", "raw_pong", ObservedState)}
-FLOOD = Topic("bench", "flood", ObservedState)
+# The bench's typed topics travel as state streams do (drop, data priority): zenoh's defaults, which the
+# raw side's publishers get, so both sides of each ratio have the same QoS.
+PING = {
+    True: Topic("bench", "ping", ObservedState, "state"),
+    False: Topic("bench", "raw_ping", ObservedState, "state"),
+}
+PONG = {
+    True: Topic("bench", "pong", ObservedState, "state"),
+    False: Topic("bench", "raw_pong", ObservedState, "state"),
+}
+FLOOD = Topic("bench", "flood", ObservedState, "state")
 
 
 def peer_name(mode: str, typed: bool) -> str:

@@ -173,18 +173,31 @@ def _check_catalogued(key: str, schema: str) -> None:
         raise RejectedError("wrong type", f"{key} carries {topic.type.__name__}, the sample says {schema}")
 
 
-class Publisher(Generic[M]):
-    """Publishes one topic's type on one key, numbering headers in sequence."""
+QOS: dict[str, tuple[zenoh.CongestionControl, zenoh.Priority, bool]] = {
+    "safety": (zenoh.CongestionControl.BLOCK, zenoh.Priority.REAL_TIME, True),
+    "command": (zenoh.CongestionControl.BLOCK, zenoh.Priority.INTERACTIVE_HIGH, False),
+    "state": (zenoh.CongestionControl.DROP, zenoh.Priority.DATA, False),
+    "bulk": (zenoh.CongestionControl.DROP, zenoh.Priority.BACKGROUND, False),
+}
+"""Congestion control, priority and express of each traffic class (:data:`common.topics.Traffic`)."""
 
-    def __init__(self, bus: Bus, topic: Topic, robot: str, *, drop: bool = False) -> None:
+
+class Publisher(Generic[M]):
+    """Publishes one topic's type on one key, numbering headers in sequence, with its class's QoS."""
+
+    def __init__(self, bus: Bus, topic: Topic, robot: str) -> None:
         self.topic = topic
         self.key = topic.key(robot)
         self._robot = robot
         self._seq = 0
         self._lock = threading.Lock()
-        congestion = zenoh.CongestionControl.DROP if drop else zenoh.CongestionControl.BLOCK
+        congestion, priority, express = QOS[topic.traffic]
         self._pub = bus.session.declare_publisher(
-            self.key, encoding=encoding_for(topic.type), congestion_control=congestion
+            self.key,
+            encoding=encoding_for(topic.type),
+            congestion_control=congestion,
+            priority=priority,
+            express=express,
         )
 
     def header(self, stamp_ns: int) -> Header:
@@ -233,8 +246,8 @@ class Bus:
     def __exit__(self, *exc: object) -> None:
         self.close()
 
-    def publisher(self, topic: Topic, *, robot: str | None = None, drop: bool = False) -> Publisher:
-        pub = Publisher(self, topic, robot or self.robot, drop=drop)
+    def publisher(self, topic: Topic, *, robot: str | None = None) -> Publisher:
+        pub = Publisher(self, topic, robot or self.robot)
         self._entities.append(pub)
         return pub
 

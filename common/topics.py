@@ -9,7 +9,7 @@ subscriber cannot disagree on it.
 
 from __future__ import annotations
 
-from typing import Any, NamedTuple
+from typing import Any, Literal, NamedTuple
 
 from common.errors import KeyError_
 from common.messages import (
@@ -118,12 +118,20 @@ def alive_pattern(robot: str = "*") -> str:
     return f"{ROOT}/{robot}/{ALIVE}/*"
 
 
+Traffic = Literal["safety", "command", "state", "bulk"]
+"""How a topic's samples travel (docs/architecture.md §12): ``safety`` (the e-stop, reactions, the command
+lease) real-time, express and never dropped; ``command`` (commands, requests, answers, events, acks)
+never dropped; ``state`` (streams whose next sample replaces the last) dropped rather than delaying
+anyone when a link is congested; ``bulk`` (the periodic world description) last, and dropped likewise."""
+
+
 class Topic(NamedTuple):
-    """A topic: who publishes it, its name, and the one message type it carries."""
+    """A topic: who publishes it, its name, the one message type it carries, and its traffic class."""
 
     service: str
     name: str
     type: Any
+    traffic: Traffic = "command"
 
     def key(self, robot: str) -> str:
         return key(robot, self.service, self.name)
@@ -136,7 +144,7 @@ class Topic(NamedTuple):
 
 def health_topic(service: str) -> Topic:
     """Each process publishes its health here and answers queries on the same key."""
-    return Topic(check_segment(service, "service"), "health", Health)
+    return Topic(check_segment(service, "service"), "health", Health, "state")
 
 
 def health_pattern(robot: str) -> str:
@@ -149,32 +157,32 @@ def tick_ack_topic(service: str) -> Topic:
     return Topic(check_segment(service, "service"), "tick_ack", TickAck)
 
 
-OBSERVED = Topic("twin", "observed", ObservedState)
+OBSERVED = Topic("twin", "observed", ObservedState, "state")
 INJECTION_RESULT = Topic("twin", "injection_result", InjectionResult)
-WORLD = Topic("twin", "world", WorldDescription)
+WORLD = Topic("twin", "world", WorldDescription, "bulk")
 COMMAND_RESULT = Topic("twin", "command_result", CommandResult)
 OUTCOME = Topic("twin", "outcome", Outcome)
-GEOMETRY = Topic("twin", "geometry", RobotGeometry)
+GEOMETRY = Topic("twin", "geometry", RobotGeometry, "state")
 PLAN = Topic("planner", "plan", Plan)
 PLAN_FAILURE = Topic("planner", "plan_failure", PlanFailure)
 PLAN_UPDATE = Topic("planner", "update", PlanUpdate)
 POLICY_RESULT = Topic("planner", "policy_result", PolicyResult)
-EXPECTED = Topic("executor", "expected", ExpectedState)
+EXPECTED = Topic("executor", "expected", ExpectedState, "state")
 STEP_EVENT = Topic("executor", "step_event", StepEvent)
 JOINT_COMMAND = Topic("executor", "joint_command", JointTrajectorySegment)
 GRIPPER_COMMAND = Topic("executor", "gripper_command", GripperCommand)
-COMMAND_LEASE = Topic("executor", "lease", CommandLease)
+COMMAND_LEASE = Topic("executor", "lease", CommandLease, "safety")
 MONITOR_COMMAND = Topic("executor", "monitor_command", MonitorCommand)
 UPDATE_RESULT = Topic("executor", "update_result", PlanUpdateResult)
 OPERATOR_REQUEST = Topic("executor", "operator_request", OperatorRequest)
 PLAN_EVENT = Topic("executor", "plan_event", PlanEvent)
 EXECUTOR_PLAN_REQUEST = Topic("executor", "plan_request", PlanRequest)
 """In ``between_steps`` mode the executor asks the planner for a new plan when preconditions fail."""
-REACTION = Topic("reactivity", "reaction", ReactionRequest)
-MONITOR_STATUS = Topic("reactivity", "monitor_status", MonitorStatus)
-REACTION_EVENT = Topic("reactivity", "event", ReactionEvent)
+REACTION = Topic("reactivity", "reaction", ReactionRequest, "safety")
+MONITOR_STATUS = Topic("reactivity", "monitor_status", MonitorStatus, "state")
+REACTION_EVENT = Topic("reactivity", "event", ReactionEvent, "safety")
 VERDICT = Topic("detector", "verdict", DetectorVerdict)
-INJECTION = Topic("operator", "injection", Injection)
+INJECTION = Topic("operator", "injection", Injection, "safety")
 OPERATOR_ANSWER = Topic("operator", "answer", OperatorAnswer)
 PLAN_REQUEST = Topic("operator", "plan_request", PlanRequest)
 EPISODE = Topic("operator", "episode", EpisodeRequest)

@@ -11,11 +11,20 @@ import pytest
 import zenoh
 
 from common import codec
-from common.bus import Bus, BusConfig, encoding_for
+from common.bus import QOS, Bus, BusConfig, encoding_for
 from common.errors import BusError
-from common.messages import Header, Health, JointState, ObservedState, TickAck
+from common.messages import (
+    Header,
+    Health,
+    JointState,
+    ObservedState,
+    Plan,
+    ReactionRequest,
+    TickAck,
+    WorldDescription,
+)
 from common.procs import Proc, wait_for
-from common.topics import OBSERVED, health_topic, tick_ack_topic
+from common.topics import OBSERVED, PLAN, REACTION, WORLD, health_topic, tick_ack_topic
 
 
 class Inbox:
@@ -231,3 +240,27 @@ def test_an_unreachable_router_is_a_clear_error():
 def test_an_endpoint_that_is_not_one_says_how_to_write_one():
     with pytest.raises(BusError, match=r"^'127.0.0.1:7447' is not a zenoh endpoint: write <protocol>/"):
         Bus(BusConfig(router="127.0.0.1:7447", connect_timeout_ms=200), "sim", "x")
+
+
+H = Header(robot="sim", seq=0, stamp_ns=0)
+
+
+def test_each_topic_travels_with_its_traffic_classs_qos(bus):
+    """State streams give way (drop) instead of delaying anyone; safety traffic is real-time and express;
+    commands are never dropped; the world description goes last."""
+    topics = {OBSERVED: "state", REACTION: "safety", PLAN: "command", WORLD: "bulk"}
+    seen: dict[str, zenoh.Sample] = {}
+    for topic in topics:
+        bus.subscribe_raw(topic.key("sim"), lambda sample: seen.setdefault(str(sample.key_expr), sample))
+    messages = {
+        OBSERVED: ObservedState(header=H),
+        REACTION: ReactionRequest(H, "rx", "exec.halt", "p", 0),
+        PLAN: Plan(H, "p", 0, [], []),
+        WORLD: WorldDescription(H, scene="plug", seed=0, robot="openarm"),
+    }
+    for topic, msg in messages.items():
+        bus.publisher(topic).publish(msg)
+    wait_for(lambda: len(seen) == len(topics))
+    for topic, traffic in topics.items():
+        sample = seen[topic.key("sim")]
+        assert (sample.congestion_control, sample.priority, sample.express) == QOS[traffic], topic.id
