@@ -20,13 +20,12 @@ from pathlib import Path
 from typing import Any
 
 import msgspec
-import zenoh
 from mcap.reader import make_reader
 
 from benchmarks.payloads import observed_state
-from benchmarks.peer import FLOOD, PING, PONG, peer_name
+from benchmarks.peer import FLOOD, PING, PONG, peer_name, raw_publisher
 from common import codec
-from common.bus import Bus, BusConfig, encoding_for
+from common.bus import Bus, BusConfig
 from common.messages import ObservedState
 from common.procs import PYTHON, Proc, private_router, wait_for
 from common.topics import OBSERVED
@@ -62,7 +61,7 @@ def _latency(bus: Bus, router: str, work: Path, rounds: int) -> dict[bool, dict[
         msg = observed_state(0)
         payload = codec.encode(msg)
         typed_ping = bus.publisher(PING[True])
-        raw_ping = bus.session.declare_publisher(PING[False].key("sim"), encoding=encoding_for(ObservedState))
+        raw_ping = raw_publisher(bus, PING[False])
         bus.subscribe(PONG[True], lambda _m: got.set())
         bus.subscribe_raw(PONG[False].key("sim"), lambda _s: got.set())
         send = {True: lambda: typed_ping.publish(msg), False: lambda: raw_ping.put(payload)}
@@ -100,11 +99,7 @@ def _throughput(bus: Bus, router: str, work: Path, typed: bool, count: int) -> d
             for m in msgs:
                 pub.publish(m)
         else:
-            raw = bus.session.declare_publisher(
-                FLOOD.key("sim"),
-                encoding=encoding_for(ObservedState),
-                congestion_control=zenoh.CongestionControl.BLOCK,
-            )
+            raw = raw_publisher(bus, FLOOD)
             for payload in [codec.encode(m) for m in msgs]:
                 raw.put(payload)
         peer.popen.wait(60)
@@ -123,9 +118,10 @@ def _recorder(bus: Bus, router: str, work: Path, count: int) -> dict[str, float]
     args += ["--set", f"directory={out}", "--set", "file=bench.mcap"]
     with Proc(args, work / "recorder.log") as rec:
         _wait_alive(bus, "recorder")
-        pub = bus.publisher(OBSERVED)
-        for m in [observed_state(i) for i in range(count)]:
-            pub.publish(m)
+        # blocking on congestion, as commands do: the figure is the recorder's, not a state stream's drops
+        pub = raw_publisher(bus, OBSERVED._replace(traffic="command"))
+        for payload in [codec.encode(observed_state(i)) for i in range(count)]:
+            pub.put(payload)
         time.sleep(1.5)
         rec.signal(signal.SIGTERM)
         rec.popen.wait(30)

@@ -14,24 +14,31 @@ import threading
 import time
 
 import msgspec
+import zenoh
 
-from common.bus import Bus, BusConfig
+from common.bus import QOS, Bus, BusConfig, encoding_for
 from common.messages import ObservedState
 from common.topics import Topic
 
 __all__ = ["FLOOD", "PING", "PONG", "peer_name"]
 
-# The bench's typed topics travel as state streams do (drop, data priority): zenoh's defaults, which the
-# raw side's publishers get, so both sides of each ratio have the same QoS.
-PING = {
-    True: Topic("bench", "ping", ObservedState, "state"),
-    False: Topic("bench", "raw_ping", ObservedState, "state"),
-}
-PONG = {
-    True: Topic("bench", "pong", ObservedState, "state"),
-    False: Topic("bench", "raw_pong", ObservedState, "state"),
-}
-FLOOD = Topic("bench", "flood", ObservedState, "state")
+# Command traffic (never dropped: the throughput test counts every message); the raw side's publishers
+# are declared with the same class's QoS (raw_publisher), so both sides of each ratio travel alike.
+PING = {True: Topic("bench", "ping", ObservedState), False: Topic("bench", "raw_ping", ObservedState)}
+PONG = {True: Topic("bench", "pong", ObservedState), False: Topic("bench", "raw_pong", ObservedState)}
+FLOOD = Topic("bench", "flood", ObservedState)
+
+
+def raw_publisher(bus: Bus, topic: Topic) -> zenoh.Publisher:
+    """An untyped publisher on ``topic``'s key with the QoS a typed one gets."""
+    congestion, priority, express = QOS[topic.traffic]
+    return bus.session.declare_publisher(
+        topic.key("sim"),
+        encoding=encoding_for(topic.type),
+        congestion_control=congestion,
+        priority=priority,
+        express=express,
+    )
 
 
 def peer_name(mode: str, typed: bool) -> str:
@@ -43,7 +50,7 @@ def _echo(bus: Bus, typed: bool) -> None:
     if typed:
         bus.subscribe(PING[True], bus.publisher(PONG[True]).publish)
     else:
-        pong = bus.session.declare_publisher(PONG[False].key("sim"))
+        pong = raw_publisher(bus, PONG[False])
         bus.subscribe_raw(PING[False].key("sim"), lambda s: pong.put(s.payload))
 
 
