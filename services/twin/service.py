@@ -55,6 +55,7 @@ from common.topics import (
     OBSERVED,
     OUTCOME,
     WORLD,
+    Topic,
     tick_ack_topic,
 )
 from services.twin.clock import Lockstep, Pacer
@@ -152,7 +153,7 @@ class TwinService(Service[TwinConfig]):
             self.sim.step(self._steps)
             expired = self.sim.take_expired()
             if expired is not None:
-                self._answer(expired[0], "held", expired[1])
+                self._answer(expired[0], "held", expired[1], JOINT_COMMAND)
             if self.lockstep is None:
                 self._pacer.wait_until(self.sim.time_ns, stop)
 
@@ -208,18 +209,21 @@ class TwinService(Service[TwinConfig]):
     def _on_command(self, cmd: JointTrajectorySegment | GripperCommand) -> None:
         not_followed = self.sim.follow(cmd)
         if not_followed is not None:
-            self._answer(cmd.command_id, *not_followed)
+            topic = JOINT_COMMAND if isinstance(cmd, JointTrajectorySegment) else GRIPPER_COMMAND
+            self._answer(cmd.command_id, *not_followed, topic)
 
     def _on_lease(self, lease: CommandLease) -> None:
         self.sim.renew(lease.for_ns)
 
     def _refuse(self, request_id: str, err: RtampError) -> None:
         """Answer an episode request that could not be carried out."""
-        self._answer(request_id, "refused", str(err))
+        self._answer(request_id, "refused", str(err), EPISODE)
 
-    def _answer(self, command_id: str, status: CommandStatus, reason: str) -> None:
-        """Say why a command or episode request was not carried out; the robot holds."""
+    def _answer(self, command_id: str, status: CommandStatus, reason: str, topic: Topic) -> None:
+        """Say why a command or episode request was not carried out (the robot holds), and count it in
+        health's ``rejected`` under the key it came on."""
         log.warning("%s %s: %s", status, command_id, reason)
+        self.bus.stats.reject(topic.key(self.config.robot), status)
         header = self._command_result.header(self.sim.time_ns)
         self._command_result.publish(
             CommandResult(header=header, command_id=command_id, status=status, reason=reason)

@@ -32,6 +32,7 @@ from common.topics import (
     OBSERVED,
     OUTCOME,
     WORLD,
+    health_topic,
     tick_ack_topic,
 )
 
@@ -108,6 +109,10 @@ def test_refused_command_is_answered_and_the_robot_holds(bus, twin):
     by_id = {r.command_id: r for r in results.snapshot()}
     assert by_id["c1"].status == "refused" and "no_such_joint" in by_id["c1"].reason
     assert by_id["c2"].status == "refused" and "tail" in by_id["c2"].reason
+    ((_, health),) = bus.query(health_topic("twin").key("sim"))
+    rejected = health.rejected
+    assert rejected[JOINT_COMMAND.key("sim")] == {"refused": 1}, rejected
+    assert rejected[GRIPPER_COMMAND.key("sim")] == {"refused": 1}, rejected
     n = len(observed)
     wait_for(lambda: len(observed) > n + 30)
     after = observed.snapshot()[-1].joints
