@@ -175,11 +175,11 @@ def _check_catalogued(key: str, schema: str) -> None:
 
 QOS: dict[str, tuple[zenoh.CongestionControl, zenoh.Priority, bool]] = {
     "safety": (zenoh.CongestionControl.BLOCK, zenoh.Priority.REAL_TIME, True),
-    "command": (zenoh.CongestionControl.BLOCK, zenoh.Priority.INTERACTIVE_HIGH, False),
+    "command": (zenoh.CongestionControl.BLOCK, zenoh.Priority.DATA, False),
     "state": (zenoh.CongestionControl.DROP, zenoh.Priority.DATA, False),
-    "bulk": (zenoh.CongestionControl.DROP, zenoh.Priority.BACKGROUND, False),
 }
-"""Congestion control, priority and express of each traffic class (:data:`common.topics.Traffic`)."""
+"""Congestion control, priority and express of each traffic class (:data:`common.topics.Traffic`; why
+command and state share a priority is said there)."""
 
 
 class Publisher(Generic[M]):

@@ -118,11 +118,17 @@ def alive_pattern(robot: str = "*") -> str:
     return f"{ROOT}/{robot}/{ALIVE}/*"
 
 
-Traffic = Literal["safety", "command", "state", "bulk"]
-"""How a topic's samples travel (docs/architecture.md §12): ``safety`` (the e-stop, reactions, the command
-lease) real-time, express and never dropped; ``command`` (commands, requests, answers, events, acks)
-never dropped; ``state`` (streams whose next sample replaces the last) dropped rather than delaying
-anyone when a link is congested; ``bulk`` (the periodic world description) last, and dropped likewise."""
+Traffic = Literal["safety", "command", "state"]
+"""How a topic's samples travel (docs/architecture.md §12): ``safety`` (reactions, their events, the
+command lease) real-time, express and never dropped; ``command`` (commands, requests, answers, events,
+injections, acks) never dropped; ``state`` (streams whose next sample replaces the last, the periodic
+world description) dropped rather than delaying anyone when a link is congested.
+
+Command and state traffic share one priority, so a session's samples keep their order across topics:
+lockstep relies on it (what a service sends before its tick-ack arrives before the tick that ack
+releases), and so does an operator's reset followed by an injection. Safety traffic goes ahead of
+both, which can only make it earlier. (Injections, the e-stop among them, therefore travel as
+commands: the twin's e-stop holds the robot whatever their priority.)"""
 
 
 class Topic(NamedTuple):
@@ -159,7 +165,7 @@ def tick_ack_topic(service: str) -> Topic:
 
 OBSERVED = Topic("twin", "observed", ObservedState, "state")
 INJECTION_RESULT = Topic("twin", "injection_result", InjectionResult)
-WORLD = Topic("twin", "world", WorldDescription, "bulk")
+WORLD = Topic("twin", "world", WorldDescription, "state")
 COMMAND_RESULT = Topic("twin", "command_result", CommandResult)
 OUTCOME = Topic("twin", "outcome", Outcome)
 GEOMETRY = Topic("twin", "geometry", RobotGeometry, "state")
@@ -182,7 +188,7 @@ REACTION = Topic("reactivity", "reaction", ReactionRequest, "safety")
 MONITOR_STATUS = Topic("reactivity", "monitor_status", MonitorStatus, "state")
 REACTION_EVENT = Topic("reactivity", "event", ReactionEvent, "safety")
 VERDICT = Topic("detector", "verdict", DetectorVerdict)
-INJECTION = Topic("operator", "injection", Injection, "safety")
+INJECTION = Topic("operator", "injection", Injection)
 OPERATOR_ANSWER = Topic("operator", "answer", OperatorAnswer)
 PLAN_REQUEST = Topic("operator", "plan_request", PlanRequest)
 EPISODE = Topic("operator", "episode", EpisodeRequest)

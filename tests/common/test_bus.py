@@ -247,8 +247,8 @@ H = Header(robot="sim", seq=0, stamp_ns=0)
 
 def test_each_topic_travels_with_its_traffic_classs_qos(bus):
     """State streams give way (drop) instead of delaying anyone; safety traffic is real-time and express;
-    commands are never dropped; the world description goes last."""
-    topics = {OBSERVED: "state", REACTION: "safety", PLAN: "command", WORLD: "bulk"}
+    commands are never dropped."""
+    topics = {OBSERVED: "state", REACTION: "safety", PLAN: "command", WORLD: "state"}
     seen: dict[str, zenoh.Sample] = {}
     for topic in topics:
         bus.subscribe_raw(topic.key("sim"), lambda sample: seen.setdefault(str(sample.key_expr), sample))
