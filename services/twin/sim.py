@@ -228,7 +228,7 @@ class Sim:
         self._biases = Biases()
         self.releases = {link.plug: PlugRelease(self.model, link) for link in self.scene.plugs}
         self.estop, self.estop_releases, self.armed = False, 0, True
-        self._lease_ns: int | None = None
+        self._lease_until_ns: int | None = None
         self._braking = False
         self._lease_command = ""
         self._expired: tuple[str, int] | None = None
@@ -254,7 +254,7 @@ class Sim:
         model, data = self.model, self.data
         for _ in range(n):
             t = self.time_ns
-            if self._lease_ns is not None and t >= self._lease_ns:
+            if self._lease_until_ns is not None and t >= self._lease_until_ns:
                 self._expire(t)
             self._apply_controls(t)
             if self._braking:
@@ -275,7 +275,7 @@ class Sim:
     def hold(self) -> None:
         """Every arm joint stays where it is now, grippers at their target; pending segments (and their
         lease, a stop under way) are dropped."""
-        self._lease_ns, self._braking = None, False
+        self._lease_until_ns, self._braking = None, False
         now = self.time_ns
         self._arms.hold(self.data.qpos[self._arm_qpos], now)
         self._grippers.hold(self._grippers.at(now), now)
@@ -312,7 +312,7 @@ class Sim:
             return "refused", str(err)
         return None
 
-    def _check_timing(self, start_ns: int, end_ns: int, lease_ns: int) -> None:
+    def _check_timing(self, start_ns: int, end_ns: int, lease_for_ns: int) -> None:
         """Refuse a segment off the bus that is over, starts too far ahead or leases too long."""
         now = self.time_ns
         if end_ns < now - MAX_BEHIND_NS:
@@ -326,7 +326,7 @@ class Sim:
                 f"too far ahead: the segment starts at {start_ns * 1e-9:.3f} s, more than"
                 f" {MAX_AHEAD_NS * 1e-9:g} s after now ({now * 1e-9:.3f} s)"
             )
-        self._check_lease(lease_ns)
+        self._check_lease(lease_for_ns)
 
     def _check_lease(self, for_ns: int) -> None:
         if for_ns <= 0:
@@ -339,13 +339,13 @@ class Sim:
     def renew(self, for_ns: int) -> None:
         """Extend the lease of the segment being followed to ``for_ns`` from now (at most
         :data:`MAX_LEASE_NS`); after it ran out, a renewal starts nothing."""
-        if self._lease_ns is not None:
-            self._lease_ns = max(self._lease_ns, self.time_ns + min(for_ns, MAX_LEASE_NS))
+        if self._lease_until_ns is not None:
+            self._lease_until_ns = max(self._lease_until_ns, self.time_ns + min(for_ns, MAX_LEASE_NS))
 
     def _expire(self, t_ns: int) -> None:
         """The lease ran out: the arm holds where it is, and the service is told which segment it was."""
         self._expired = (self._lease_command, t_ns)
-        self._lease_ns = None
+        self._lease_until_ns = None
         inertia = np.empty((self.model.nv, self.model.nv))
         mujoco.mj_fullM(self.model, self.data, inertia)
         damping = BRAKE_STEP_FRACTION * np.diag(inertia)[self._arm_dof] / self.model.opt.timestep
@@ -391,7 +391,7 @@ class Sim:
                 velocities = np.vstack([np.zeros(len(joints)), velocities])
         self._arms.command(joints, Segment(start_ns, times, positions, velocities))
         if lease is not None:
-            self._lease_command, self._lease_ns = lease[0], self.time_ns + lease[1]
+            self._lease_command, self._lease_until_ns = lease[0], self.time_ns + lease[1]
 
     def command_gripper(self, start_ns: int, target: GripperTarget, rearm: int = 0) -> None:
         """Move gripper ``target.gripper`` to ``target.opening`` (0 closed .. 1 open) from ``start_ns``."""
