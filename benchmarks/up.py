@@ -153,10 +153,11 @@ def run(*, starts: int = 5, cold_starts: int = 2, busy: int = 0) -> dict[str, di
     base = _summary(baseline)
     figures: dict[str, dict[str, Any]] = {"warm": _summary(warm, "warm"), "baseline_idle_services": base}
     figures["warm"]["ratio_to_baseline"] = figures["warm"]["median_s"] / base["median_s"]
+    detector_s = _per_service(modelled)["detector"]
     figures["with_model"] = _summary(modelled, "warm") | {
-        "detector_s": _per_service(modelled)["detector"],
+        "detector_s": detector_s,
         "detector_target_s": TARGETS_S["service"],
-        "detector_result": _verdict(_per_service(modelled)["detector"], TARGETS_S["service"]),
+        "detector_result": _verdict(detector_s, TARGETS_S["service"]),
     }
     services = {f"warm_{name}": s for name, s in _per_service(warm).items()}
     if cold:

@@ -28,6 +28,7 @@ from common.messages import (
     PLANNER_POLICIES,
     CommandLease,
     CommandResult,
+    CommandStatus,
     ExpectedState,
     GripperCommand,
     Header,
@@ -152,9 +153,7 @@ class Loop:
             self.ctrl.append(self.sim.data.ctrl[self._actuators].copy())
         expired = self.sim.take_expired()
         if expired is not None:
-            result = CommandResult(self.header(), expired[0], "held", expired[1])
-            self._record(result)
-            self._route_all([("runner", result)])
+            self._route_all([("runner", self._not_followed(expired[0], "held", expired[1]))])
 
     def run_until(self, done: Callable[[], bool], timeout_s: float) -> bool:
         """Tick until ``done()`` (checked after each period) or ``timeout_s`` of sim time passed."""
@@ -260,9 +259,13 @@ class Loop:
         """As the twin service does: a command not followed is answered (the robot holds)."""
         not_followed = self.sim.follow(command)
         if not_followed is not None:
-            result = CommandResult(self.header(), command.command_id, *not_followed)
-            self._record(result)
-            self._fifo.append(("runner", result))
+            self._fifo.append(("runner", self._not_followed(command.command_id, *not_followed)))
+
+    def _not_followed(self, command_id: str, status: CommandStatus, reason: str) -> CommandResult:
+        """The twin's answer to a command it did not follow, recorded as the service would publish it."""
+        result = CommandResult(self.header(), command_id, status, reason)
+        self._record(result)
+        return result
 
     def _from_engine(self, msg: msgspec.Struct) -> None:
         if isinstance(msg, (ReactionRequest, ReactionEvent)):

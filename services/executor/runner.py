@@ -368,7 +368,7 @@ class Runner:
         if obs.estop:
             if self._holds.add("estop", ESTOP):
                 self._pause()
-            self._arms.sync(obs)
+                self._arms.sync(obs)
             return
         for request_id in sorted(self._resolved):
             self._clear_halt(request_id)
