@@ -146,6 +146,10 @@ def planning_stack(log_dir: Path) -> Iterator[Stack]:
             wait_alive(bus, twin, "twin")
             wait_alive(bus, planner, "planner")
             wait_for(lambda: (h := health(bus)) is not None and h.state == "ready", timeout=30)
+            # past the twin's first state (sim time 0), so a plan's stamp shows it came from an observed one
+            stamps: list[int] = []
+            bus.subscribe(OBSERVED, lambda msg: stamps.append(msg.header.stamp_ns))
+            wait_for(lambda: stamps and stamps[-1] > 0, timeout=30)
             yield Stack(router, bus, answers, twin, planner)
         finally:
             codes = planner.stop(), twin.stop()
