@@ -22,6 +22,7 @@ from typing import Any
 import msgspec
 from mcap.reader import make_reader
 
+from benchmarks.access import sides
 from benchmarks.payloads import observed_state
 from benchmarks.peer import FLOOD, PING, PONG, peer_name, raw_publisher
 from common import codec
@@ -34,7 +35,7 @@ __all__ = ["run"]
 
 
 def _wait_alive(bus: Bus, service: str) -> None:
-    wait_for(lambda: ("sim", service) in bus.alive(), timeout=15)
+    wait_for(lambda: ("sim", service) in bus.alive("sim"), timeout=15)
 
 
 def _percentile(values: list[float], q: float) -> float:
@@ -47,41 +48,46 @@ def _peer(router: str, work: Path, mode: str, typed: bool, *extra: str) -> Proc:
     return Proc(args + (["--typed"] if typed else []), work / f"{peer_name(mode, typed)}.log")
 
 
-def _latency(bus: Bus, router: str, work: Path, rounds: int) -> dict[bool, dict[str, float]]:
-    """Round trips ping -> peer -> pong in microseconds, raw and typed alternating round by round.
+def _round_trips(sends: dict[str, tuple[Any, threading.Event]], rounds: int) -> dict[str, dict[str, float]]:
+    """Round trips in microseconds of each variant (a send and the event its pong sets), alternating
+    variant by variant within each round: that puts them all under the same momentary load, which on a
+    noisy machine matters more than any other precaution. The first 100 rounds warm up."""
+    samples: dict[str, list[float]] = {name: [] for name in sends}
+    for i in range(rounds + 100):
+        for name, (send, got) in sends.items():
+            got.clear()
+            start = time.perf_counter()
+            send()
+            if not got.wait(2.0):
+                raise RuntimeError(f"no pong for ping {i} ({name})")
+            if i >= 100:
+                samples[name].append((time.perf_counter() - start) * 1e6)
+    return {
+        name: {"p50_us": statistics.median(s), "p99_us": _percentile(s, 0.99)} for name, s in samples.items()
+    }
 
-    Alternating puts both variants under the same momentary load, which on a
-    noisy machine matters more than any other precaution.
-    """
+
+def _latency(bus: Bus, router: str, work: Path, rounds: int) -> dict[str, dict[str, float]]:
+    """Round trips ping -> peer -> pong, raw and typed, through one router."""
     peers = [_peer(router, work, "echo", typed) for typed in (False, True)]
     try:
         for typed in (False, True):
             _wait_alive(bus, peer_name("echo", typed))
-        got = threading.Event()
         msg = observed_state(0)
         payload = codec.encode(msg)
         typed_ping = bus.publisher(PING[True])
         raw_ping = raw_publisher(bus, PING[False])
-        bus.subscribe(PONG[True], lambda _m: got.set())
-        bus.subscribe_raw(PONG[False].key("sim"), lambda _s: got.set())
-        send = {True: lambda: typed_ping.publish(msg), False: lambda: raw_ping.put(payload)}
-        samples: dict[bool, list[float]] = {False: [], True: []}
-        for i in range(rounds + 100):
-            for typed in (False, True):
-                got.clear()
-                start = time.perf_counter()
-                send[typed]()
-                if not got.wait(2.0):
-                    raise RuntimeError(f"no pong for ping {i} ({'typed' if typed else 'raw'})")
-                if i >= 100:
-                    samples[typed].append((time.perf_counter() - start) * 1e6)
+        got = {"typed": threading.Event(), "raw": threading.Event()}
+        bus.subscribe(PONG[True], lambda _m: got["typed"].set())
+        bus.subscribe_raw(PONG[False].key("sim"), lambda _s: got["raw"].set())
+        sends = {
+            "raw": (lambda: raw_ping.put(payload), got["raw"]),
+            "typed": (lambda: typed_ping.publish(msg), got["typed"]),
+        }
+        return _round_trips(sends, rounds)
     finally:
         for peer in peers:
             peer.stop()
-    return {
-        typed: {"p50_us": statistics.median(s), "p99_us": _percentile(s, 0.99)}
-        for typed, s in samples.items()
-    }
 
 
 def _throughput(bus: Bus, router: str, work: Path, typed: bool, count: int) -> dict[str, float]:
@@ -90,8 +96,13 @@ def _throughput(bus: Bus, router: str, work: Path, typed: bool, count: int) -> d
     Both variants block on congestion rather than drop, so both deliver every
     message and the rates compare like with like.
     """
-    msgs = [observed_state(i) for i in range(count)]
     peer = _peer(router, work, "count", typed, "--expected", str(count))
+    return _flood(bus, peer, typed, count)
+
+
+def _flood(bus: Bus, peer: Proc, typed: bool, count: int) -> dict[str, float]:
+    """Send ``count`` observed states to a counting peer as fast as possible; its rate and losses."""
+    msgs = [observed_state(i) for i in range(count)]
     try:
         _wait_alive(bus, peer_name("count", typed))
         if typed:
@@ -108,6 +119,30 @@ def _throughput(bus: Bus, router: str, work: Path, typed: bool, count: int) -> d
         peer.stop()
     rate = result["count"] / result["span_s"] if result["span_s"] else 0.0
     return {"msgs_per_s": rate, "received": result["count"], "lost": count - result["count"]}
+
+
+def _access(work: Path, rounds: int, count: int) -> dict[str, dict[str, float]]:
+    """Typed round trips alternating between a router enforcing access control and one admitting
+    everyone, then a typed flood through each: ``{"open"|"acl": {p50_us, p99_us, msgs_per_s, lost}}``."""
+    with sides(work) as both:
+        peers = [side.peer(work / name, "echo") for name, side in both.items()]
+        try:
+            msg = observed_state(0)
+            sends = {}
+            for name, side in both.items():
+                _wait_alive(side.bus, peer_name("echo", True))
+                got = threading.Event()
+                side.bus.subscribe(PONG[True], lambda _m, got=got: got.set())
+                ping = side.bus.publisher(PING[True])
+                sends[name] = (lambda ping=ping: ping.publish(msg), got)
+            figures = _round_trips(sends, rounds)
+        finally:
+            for peer in peers:
+                peer.stop()
+        for name, side in both.items():
+            counter = side.peer(work / name, "count", "--expected", str(count))
+            figures[name].update(_flood(side.bus, counter, True, count))
+    return figures
 
 
 def _recorder(bus: Bus, router: str, work: Path, count: int) -> dict[str, float]:
@@ -171,13 +206,14 @@ def run(rounds: int = 2000, flood: int = 50000, recorded: int = 40000) -> dict[s
             raw = _throughput(bus, router, work, False, flood)
             typed = _throughput(bus, router, work, True, flood)
             rec = _recorder(bus, router, work, recorded)
+        acl = _access(work, rounds, flood)
         cost = _codec()
     return {
         "machine": {"cpus": os.cpu_count(), "python": sys.version.split()[0]},
         "latency": {
             "baseline": "raw zenoh bytes, same processes and router, alternating round by round",
-            **_beside("p50", "us", latency[True]["p50_us"], latency[False]["p50_us"]),
-            **_beside("p99", "us", latency[True]["p99_us"], latency[False]["p99_us"]),
+            **_beside("p50", "us", latency["typed"]["p50_us"], latency["raw"]["p50_us"]),
+            **_beside("p99", "us", latency["typed"]["p99_us"], latency["raw"]["p99_us"]),
             "target_ratio": 1.5,
         },
         "throughput": {
@@ -194,6 +230,17 @@ def run(rounds: int = 2000, flood: int = 50000, recorded: int = 40000) -> dict[s
             "recorded": rec["recorded"],
             "lost": rec["lost"],
             "target_msgs_per_s": 20000,
+        },
+        "access": {
+            "baseline": "a router without access control, same typed round trips (alternating round by "
+            "round) and flood; the other enforces the stack's rules",
+            **_beside("p50", "us", acl["acl"]["p50_us"], acl["open"]["p50_us"]),
+            **_beside("p99", "us", acl["acl"]["p99_us"], acl["open"]["p99_us"]),
+            **_beside("rate", "msgs_per_s", acl["acl"]["msgs_per_s"], acl["open"]["msgs_per_s"]),
+            "lost": acl["acl"]["lost"],
+            "baseline_lost": acl["open"]["lost"],
+            "target_p50_ratio": 1.1,
+            "target_rate_ratio": 0.8,
         },
         "codec": {
             "baseline": "untyped msgspec msgpack of the same message",

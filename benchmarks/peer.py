@@ -74,11 +74,13 @@ def main() -> int:
     parser.add_argument("mode", choices=["echo", "count"])
     parser.add_argument("--typed", action="store_true")
     parser.add_argument("--router", required=True)
+    parser.add_argument("--credential", default="", help="bus credential file (a router with access control)")
     parser.add_argument("--expected", type=int, default=0)
     parser.add_argument("--idle-s", type=float, default=3.0)
     args = parser.parse_args()
     sys.setswitchinterval(0.001)
-    with Bus(BusConfig(router=args.router), "sim", peer_name(args.mode, args.typed)) as bus:
+    config = BusConfig(router=args.router, credential=args.credential)
+    with Bus(config, "sim", peer_name(args.mode, args.typed)) as bus:
         done = threading.Event()
         stamps: list[float] = []
         if args.mode == "echo":

@@ -23,7 +23,6 @@ from common.procs import free_port
 __all__ = ["register"]
 
 
-
 def newest_recording(run_dir: Path) -> Path | None:
     files = sorted((run_dir / "recordings").glob("*.mcap"), key=lambda p: p.stat().st_mtime)
     return files[-1] if files else None

@@ -14,6 +14,7 @@ import typer
 import yaml
 import zenoh
 
+from cli.access import OBSERVER
 from cli.console import Table, out
 from cli.options import DEFAULT_ROUTER, Robot, Router, join
 from common import codec
@@ -84,7 +85,7 @@ def topics(
     """List the keys that carry traffic, with type, count and rate."""
     tally = _Tally()
     pattern = f"{ROOT}/**" if robot == "*" else robot_pattern(robot)
-    with join(router, robot if robot != "*" else "any", "cli") as bus:
+    with join(router, robot if robot != "*" else "any", OBSERVER) as bus:
         bus.subscribe_raw(pattern, tally)
         time.sleep(duration)
     rows = tally.rows(duration)
@@ -134,7 +135,7 @@ def echo(
             if count and printed >= count:
                 done.set()
 
-    with join(router, robot, "cli") as bus:
+    with join(router, robot, OBSERVER) as bus:
         traffic = _Tally()
         everything = bus.subscribe_raw(f"{ROOT}/**", traffic)  # only for the hint, dropped after it
         bus.subscribe_raw(key_expr, on_sample)

@@ -20,7 +20,21 @@ import typer
 from typer._click import exceptions as click_errors
 
 import cli.lfd
-from cli import bench, campaign, demo, detector, introspect, plan, recording, rt, run, stack, teleop, twin
+from cli import (
+    access,
+    bench,
+    campaign,
+    demo,
+    detector,
+    introspect,
+    plan,
+    recording,
+    rt,
+    run,
+    stack,
+    teleop,
+    twin,
+)
 from cli.console import FAILED, INTERRUPTED, USAGE, print_error
 from common.errors import InputError, RtampError
 
@@ -37,7 +51,9 @@ app = typer.Typer(
     pretty_exceptions_enable=False,
 )
 
-for module in (stack, introspect, recording, bench, demo, twin, rt, plan, teleop, run, campaign, detector):
+COMMANDS = (stack, access, introspect, recording, bench, demo, twin, rt, plan, teleop, run, campaign)
+COMMANDS += (detector,)
+for module in COMMANDS:
     module.register(app)
 cli.lfd.register(app)
 

@@ -10,6 +10,7 @@ from typing import Annotated
 
 import typer
 
+from cli import access
 from common.bus import Bus, BusConfig
 from common.errors import BusError
 
@@ -62,8 +63,8 @@ def _existing_ancestor(path: Path) -> Path:
     return path
 
 
-def bus_config(router: str) -> BusConfig:
-    return BusConfig(router=router, connect_timeout_ms=3000)
+def bus_config(router: str, credential: str = "") -> BusConfig:
+    return BusConfig(router=router, connect_timeout_ms=3000, credential=credential)
 
 
 def listening(endpoint: str) -> bool | None:
@@ -88,17 +89,27 @@ _GET_ONE = (
 )
 
 
+_CREDENTIALS = (
+    "a stack's router admits only the credentials `rtamp up` wrote into its run directory "
+    "(<run dir>/stack/credentials); run the command where that run directory is, or set RTAMP_RUN_DIR to it"
+)
+
+
 def require_router(router: str) -> None:
     """Refuse at once a router endpoint nothing listens on, saying how to get one."""
     if listening(router) is False:
         raise BusError(f"nothing listens at {router}: {_GET_ONE}")
 
 
-def join(router: str, robot: str, name: str) -> Bus:
-    """A client session on ``router`` as ``name``; when none can be opened (at once, when nothing
-    listens there), the error says how to get a router to talk to."""
+def join(router: str, robot: str, identity: str, *, run_dir: Path | None = None) -> Bus:
+    """A client session on ``router`` as ``identity`` (:mod:`cli.access`: ``operator``, ``observer``,
+    ``replay``), with that identity's credential for the stack of that router started in ``run_dir``
+    (default ``$RTAMP_RUN_DIR``, else ``runs``). When none can be opened (at once, when nothing listens
+    there), the error says how to get a router to talk to, or where its credentials are."""
     require_router(router)
+    credential = access.credential_for(router, identity, run_dir)
     try:
-        return Bus(bus_config(router), robot, name)
+        return Bus(bus_config(router, credential), robot, identity)
     except BusError as err:
-        raise BusError(f"{err}: {_GET_ONE}") from None
+        hint = _GET_ONE if credential or listening(router) is False else _CREDENTIALS
+        raise BusError(f"{err}: {hint}") from None

@@ -15,6 +15,7 @@ from typing import Annotated
 
 import typer
 
+from cli.access import OPERATOR
 from cli.console import NO_STACK, Table, fail, out
 from cli.options import DEFAULT_ROUTER, Robot, Router, join
 from common import codec
@@ -132,7 +133,7 @@ def plan(
 ) -> None:
     """Ask the planner for a plan from the twin's observed state to GOAL, and print its actions and steps."""
     facts = [parse_fact(text) for text in goal]
-    with join(router, robot, "cli") as bus:
+    with join(router, robot, OPERATOR) as bus:
         wait_planner_ready(bus, min(timeout, READY_WAIT_S))
         answer = request_plan(bus, facts, scene=scene, timeout=timeout)
         alive = ("planner" in {service for _, service in bus.alive(robot)}) if answer is None else True

@@ -13,6 +13,8 @@ from typing import Annotated
 
 import typer
 
+from cli import access
+from cli.access import OBSERVER, REPLAY
 from cli.console import USAGE, Table, fail, out
 from cli.options import DEFAULT_ROUTER, Robot, Router, join, require_router, writable_file
 from common.recording import Recording, RecordingError, replay, topic_filter
@@ -50,6 +52,8 @@ def record(
     require_router(router)
     folder = directory or str(Path(default_directory()) / "record")
     args = ["--router", router, "--robot", robot, "--set", f"directory={folder}"]
+    if credential := access.credential_for(router, OBSERVER):  # reads as the observer: it sends nothing
+        args += ["--set", f"bus.credential={credential}"]
     if out:
         args += ["--set", f"file={out}"]
     if live:
@@ -85,7 +89,8 @@ def replay_cmd(
     stop = threading.Event()
     globs = [glob for t in topics or () for glob in t.split(",") if glob]
     select = topic_filter(globs, DEFAULT_EXCLUDE if exclude is None else exclude)
-    with join(router, robot or "replay", "replay") as bus:
+    _refuse_unless_for_replay(router)
+    with join(router, robot or "replay", REPLAY) as bus:
         signal.signal(signal.SIGINT, lambda *_: stop.set())
         signal.signal(signal.SIGTERM, lambda *_: stop.set())
         sent = replay(bus, rec, rate=rate, select=select, robot=robot or None, stop=stop)
@@ -95,6 +100,18 @@ def replay_cmd(
         why = f"no recorded topic matches {asked}; recorded: {', '.join(recorded) or 'none'}"
         raise fail(f"nothing replayed: {why}", USAGE)
     _print_counts("replayed", sent, rec)
+
+
+def _refuse_unless_for_replay(router: str) -> None:
+    """A stack's router drops what the replay identity publishes unless the stack was started for it:
+    say so before sending into the void."""
+    found = access.stack_of(router)
+    if found is not None and not found[1].replay:
+        raise fail(
+            f"the stack at {router} was not started for replay, so its router drops what `rtamp replay` "
+            "publishes; bring it up with `rtamp up --replay` (for replay and swap testing, never on a stack "
+            "that drives a robot)"
+        )
 
 
 def _print_counts(title: str, counts: Counter[str], rec: Recording) -> None:

@@ -38,6 +38,7 @@ from rich.markup import escape
 from rich.text import Text
 
 from cli import stack, watchdog
+from cli.access import OPERATOR
 from cli.console import NO_STACK, USAGE, Table, err, fail, out
 from cli.options import join, writable_dir, writable_file
 from common.bus import Bus, Publisher
@@ -106,7 +107,6 @@ STALL_S = 30.0
 """Wall seconds without an observed state (or in a phase that waits on one answer) before giving up."""
 PLANNING_S = 120.0
 """Wall seconds the planner gets to answer the plan request."""
-
 
 
 # -- the core: one episode on a bus ------------------------------------------------------------------
@@ -354,12 +354,12 @@ def _run(
     timeout: float,
 ) -> RunResult:
     if router:
-        with join(router, robot, "scenario") as bus, recording(bus, log):
+        with join(router, robot, OPERATOR, run_dir=run_dir) as bus, recording(bus, log):
             return run_episode(bus, loaded, mode=mode, seed=seed, wall_timeout_s=timeout, progress=not quiet)
     settings = stack_settings(loaded, mode=mode, seed=seed, recording=log.name)
     with (
         own_stack(run_dir, robot, settings, quiet=quiet) as own,
-        join(own, robot, "scenario") as bus,
+        join(own, robot, OPERATOR, run_dir=run_dir) as bus,
     ):
         return run_episode(bus, loaded, mode=mode, seed=seed, wall_timeout_s=timeout, progress=not quiet)
 

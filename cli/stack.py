@@ -24,12 +24,13 @@ from rich import box
 from rich.console import Console
 from rich.text import Text
 
+from cli import access
 from cli import graph as graph_mod
 from cli.console import USAGE, Table, err, fail, out, print_warning
 from cli.options import DEFAULT_ROUTER, Robot, Router, bus_config, listening, writable_dir
 from cli.startup import QUERY_TIMEOUT_S, NotUp, Startup, alive_services, raise_if_exited, wait_ready
 from cli.supervise import StackDir, StackDown, StackState, render_config, start, stop
-from common.bus import Bus
+from common.bus import Bus, BusConfig
 from common.errors import BusError, ConfigError, RtampError
 from common.messages import Health
 from common.topics import health_pattern
@@ -48,7 +49,11 @@ DEFAULT_BUDGET_S = 120.0
 """How long ``up`` waits by default for every process to be ready. Generous on purpose: a process that
 exits ends the wait at once, so the budget only bounds a start that hangs, and a cold start of the whole
 stack on a loaded 2-core machine must fit (``rtamp bench up`` measures it)."""
-_BUS_CLIENT = "rtamp"
+
+
+def _observer(stack: StackDir, state: StackState) -> BusConfig:
+    """How ``up`` and ``status`` look at their own stack: as its ``observer``."""
+    return bus_config(state.router, str(stack.credentials / access.OBSERVER))
 
 
 def tail(path: Path, lines: int) -> str:
@@ -76,7 +81,7 @@ def _open_bus(stack: StackDir, state: StackState, deadline: float) -> Bus:
     while True:
         raise_if_exited(stack, ["router"])
         try:
-            return Bus(bus_config(state.router), state.robot, _BUS_CLIENT)
+            return Bus(_observer(stack, state), state.robot, access.OBSERVER)
         except BusError:
             if time.monotonic() > deadline:
                 raise
@@ -104,10 +109,13 @@ def bring_up(
     settings: Mapping[str, list[str]] | None = None,
     timeout: float = DEFAULT_BUDGET_S,
     console: Console = err,
+    replay: bool = False,
 ) -> tuple[StackState, Startup]:
     """Start the stack under supervisord and wait until every process is up (:mod:`cli.startup`).
 
-    ``swaps`` replace processes' commands; ``settings`` append ``--set`` overrides to them. A refused
+    ``swaps`` replace processes' commands; ``settings`` append ``--set`` overrides to them; ``replay``
+    lets the ``replay`` identity publish (:mod:`cli.access`: fresh credentials for every identity and
+    the router's access control are written into the stack's directory first). A refused
     graph, swap or setting raises :class:`ConfigError` before anything is looked at or started. A
     process that exits or is still starting after ``timeout`` raises :class:`~cli.startup.NotUp` once
     its last log lines are on ``console``; whatever ends the wait early (Ctrl-C included), the stack is
@@ -128,9 +136,11 @@ def bring_up(
         graph=str(graph),
         processes=list(graph_.processes),
         started_unix=time.time(),
+        replay=replay,
     )
     config = render_config(graph_, stack, router=router, robot=robot, workdir=Path.cwd())
     stack.fresh_logs()
+    access.write(stack, access.grants(graph_, robot, replay=replay), robot)
     stack.write_state(state)
     start(stack, config)
     try:
@@ -190,8 +200,17 @@ def up(
     timeout: Annotated[
         float, typer.Option(help="seconds to wait for every process to be ready.")
     ] = DEFAULT_BUDGET_S,
+    replay: Annotated[
+        bool,
+        typer.Option(
+            "--replay", help="a stack for replay or swap testing: `rtamp replay` may publish on every key."
+        ),
+    ] = False,
 ) -> None:
-    """Start the stack under supervisord and wait until every process is ready; print each one's time."""
+    """Start the stack under supervisord and wait until every process is ready; print each one's time.
+
+    Only the stack's processes and the tools holding its credentials (written into the run directory)
+    can join its bus, each doing only what the graph grants it (`rtamp acl show`)."""
     try:
         state, startup = bring_up(
             run_dir,
@@ -201,6 +220,7 @@ def up(
             swaps=_parse_swaps(swap),
             settings=_scene_settings(scene),
             timeout=timeout,
+            replay=replay,
         )
     except ConfigError as error:
         raise fail(str(error), USAGE) from None
@@ -222,10 +242,10 @@ def down(run_dir: RunDir = DEFAULT_RUN_DIR) -> None:
     out.print(f"stack in {stack.run_dir} is down")
 
 
-def _bus_view(state: StackState) -> tuple[set[str], dict[str, Health]]:
+def _bus_view(stack: StackDir, state: StackState) -> tuple[set[str], dict[str, Health]]:
     """Live services and their health as the bus sees them (nothing when the router is down)."""
     try:
-        with Bus(bus_config(state.router), state.robot, _BUS_CLIENT) as bus:
+        with Bus(_observer(stack, state), state.robot, access.OBSERVER) as bus:
             alive = alive_services(bus, state.robot)
             replies = bus.query(health_pattern(state.robot), timeout=QUERY_TIMEOUT_S)
             health = {msg.service: msg for _key, msg in replies if isinstance(msg, Health)}
@@ -275,7 +295,7 @@ def status(
         if as_json:
             out.print_json(json.dumps({"up": False, "run_dir": str(stack.run_dir), "reason": str(error)}))
         raise fail(str(error)) from None
-    alive, health = _bus_view(state)
+    alive, health = _bus_view(stack, state)
     services = {info["name"]: _service_row(info, alive, health) for info in infos}
     if as_json:
         doc = {"up": True, "run_dir": str(stack.run_dir), "router": state.router, "robot": state.robot}

@@ -60,6 +60,8 @@ class StackState(msgspec.Struct, frozen=True, kw_only=True):
     graph: str
     processes: list[str]
     started_unix: float
+    replay: bool = False
+    """Started for replay or swap testing: the ``replay`` identity may publish (:mod:`cli.access`)."""
 
 
 class StackDir:
@@ -73,6 +75,8 @@ class StackDir:
         self.daemon_log = self.root / "supervisord.log"
         self.state_file = self.root / "stack.json"
         self.logs = self.root / "logs"
+        self.credentials = self.root / "credentials"
+        self.access = self.root / "access.json"
 
     @property
     def socket(self) -> Path:
@@ -163,6 +167,17 @@ def _header(stack: StackDir, workdir: Path) -> list[str]:
     ]
 
 
+ROUTER = "router"
+"""The graph's process that is the stack's zenoh router: the one given the access file."""
+
+
+def _bus_env(stack: StackDir, name: str) -> dict[str, str]:
+    """Where a process finds its bus credential (its name's: a component swapped in gets the one of
+    the process it replaces), and the router its access file (:mod:`cli.access`)."""
+    env = {"RTAMP_CREDENTIAL": str(stack.credentials / name)}
+    return {**env, "RTAMP_ACCESS": str(stack.access)} if name == ROUTER else env
+
+
 def render_config(graph: Graph, stack: StackDir, *, router: str, robot: str, workdir: Path) -> str:
     """supervisord.conf for ``graph``: one program per process."""
     lines = _header(stack, workdir)
@@ -187,7 +202,7 @@ def render_config(graph: Graph, stack: StackDir, *, router: str, robot: str, wor
             f"stdout_logfile={_esc(stack.log(name))}",
             "stdout_logfile_maxbytes=20MB",
             "stdout_logfile_backups=2",
-            f"environment={_env(node.env)}",
+            f"environment={_env({**node.env, **_bus_env(stack, name)})}",
         ]
     return "\n".join(lines) + "\n"
 

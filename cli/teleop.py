@@ -21,6 +21,7 @@ from typing import Annotated, Literal
 
 import typer
 
+from cli.access import OPERATOR
 from cli.console import NO_STACK, fail
 from cli.options import DEFAULT_ROUTER, Robot, Router, join
 from common.bus import Bus
@@ -134,7 +135,7 @@ def _answer(
     decision: Decision, router: str, robot: str, request_id: str, operator: str, timeout: float
 ) -> None:
     operator = operator or _login()
-    with join(router, robot, "cli") as bus:
+    with join(router, robot, OPERATOR) as bus:
         pending = _find(bus, robot, router, request_id, timeout)
         tried = f"; tried {', '.join(pending.tried)}" if pending.tried else ""
         print(f"pending {pending.request_id}: {pending.what_failed} ({_where(pending)}{tried})")

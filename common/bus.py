@@ -15,17 +15,29 @@ import logging
 import threading
 from collections import Counter
 from collections.abc import Callable
+from pathlib import Path
 from typing import Annotated, Any, Generic, Literal, TypeVar
 
 import msgspec
 import zenoh
 
 from common import codec
-from common.errors import BusError, DecodeError, RejectedError
+from common.errors import BusError, ConfigError, DecodeError, RejectedError
 from common.messages import Header
 from common.topics import Topic, alive_key, alive_pattern, topic_by_key
 
-__all__ = ["MSGPACK", "Bus", "BusConfig", "BusStats", "Publisher", "encoding_for", "schema_of"]
+__all__ = [
+    "MSGPACK",
+    "Access",
+    "Bus",
+    "BusConfig",
+    "BusStats",
+    "Publisher",
+    "encoding_for",
+    "read_access",
+    "read_credential",
+    "schema_of",
+]
 
 log = logging.getLogger(__name__)
 
@@ -59,6 +71,12 @@ class BusConfig(msgspec.Struct, frozen=True, forbid_unknown_fields=True):
     listens on ``listen`` instead. ``lease_ms`` bounds how long a hung peer
     keeps its liveliness token; a client waits up to ``connect_timeout_ms``
     for the router, so start order under the supervisor does not matter.
+
+    ``credential`` is the file of this process's identity (one ``user:password``
+    line, zenoh's user/password authentication); ``access`` (router only) the
+    file of who may connect and what each may do (:mod:`cli.access` writes both
+    for a stack; ``RTAMP_CREDENTIAL`` and ``RTAMP_ACCESS`` name them to a
+    service). Neither file's content is ever logged.
     """
 
     router: str = "tcp/127.0.0.1:7447"
@@ -66,6 +84,8 @@ class BusConfig(msgspec.Struct, frozen=True, forbid_unknown_fields=True):
     listen: list[str] = []
     lease_ms: Annotated[int, msgspec.Meta(ge=100)] = 1000
     connect_timeout_ms: Annotated[int, msgspec.Meta(ge=0)] = 10000
+    credential: str = ""
+    access: str = ""
 
     def zenoh_config(self) -> zenoh.Config:
         cfg = zenoh.Config()
@@ -73,9 +93,17 @@ class BusConfig(msgspec.Struct, frozen=True, forbid_unknown_fields=True):
         cfg.insert_json5("scouting/multicast/enabled", "false")
         cfg.insert_json5("transport/link/tx/lease", str(self.lease_ms))
         cfg.insert_json5("transport/link/tx/keep_alive", "4")
+        if self.credential:
+            user, password = read_credential(self.credential)
+            cfg.insert_json5("transport/auth/usrpwd/user", json.dumps(user))
+            cfg.insert_json5("transport/auth/usrpwd/password", json.dumps(password))
         if self.mode == "router":
             cfg.insert_json5("listen/endpoints", json.dumps(self.listen or [self.router]))
             cfg.insert_json5("connect/endpoints", "[]")
+            if self.access:
+                users, acl = read_access(self.access)
+                cfg.insert_json5("transport/auth/usrpwd/dictionary_file", json.dumps(users))
+                cfg.insert_json5("access_control", json.dumps(acl))
         else:
             cfg.insert_json5("connect/endpoints", json.dumps([self.router]))
             cfg.insert_json5("connect/timeout_ms", str(self.connect_timeout_ms))
@@ -87,11 +115,48 @@ class BusConfig(msgspec.Struct, frozen=True, forbid_unknown_fields=True):
         return cfg
 
 
+class Access(msgspec.Struct, frozen=True, forbid_unknown_fields=True):
+    """A router's access file: the credentials it admits (zenoh's dictionary file, ``user:password``
+    lines) and its access control (zenoh's ``access_control`` section, default deny)."""
+
+    users: str
+    access_control: dict[str, Any]
+
+
+def read_credential(path: str) -> tuple[str, str]:
+    """``(user, password)`` from a credential file; the error names the file, never its content."""
+    try:
+        text = Path(path).read_text().strip()
+    except OSError as err:
+        raise ConfigError(f"cannot read the bus credential {path}: {err.strerror or err}") from None
+    user, sep, password = text.partition(":")
+    if not sep or not user or not password or "\n" in text:
+        raise ConfigError(f"the bus credential {path} is not one line of the form user:password")
+    return user, password
+
+
+def read_access(path: str) -> tuple[str, dict[str, Any]]:
+    """The dictionary file and the access control of a router's access file."""
+    try:
+        access = msgspec.json.decode(Path(path).read_bytes(), type=Access)
+    except OSError as err:
+        raise ConfigError(f"cannot read the router's access file {path}: {err.strerror or err}") from None
+    except msgspec.DecodeError as err:
+        raise ConfigError(f"the router's access file {path} is not valid: {err}") from None
+    return access.users, access.access_control
+
+
 def _session_error(config: BusConfig, err: zenoh.ZError) -> str:
     """What went wrong opening a session, in words: zenoh's text names a source file and line of its own."""
     text = str(err)
     if "Unable to connect" in text:
-        return f"no zenoh router answers at {config.router} (waited {config.connect_timeout_ms} ms)"
+        why = (
+            f"or it does not accept the credential of {read_credential(config.credential)[0]}"
+            if config.credential
+            else "or it admits only sessions with a credential (a stack's router does)"
+        )
+        waited = f"waited {config.connect_timeout_ms} ms"
+        return f"no zenoh router answers at {config.router} ({waited}), {why}"
     if "Endpoints must be of the form" in text:
         bad = config.router if config.mode != "router" else ", ".join(config.listen or [config.router])
         return f"{bad!r} is not a zenoh endpoint: write <protocol>/<address>, e.g. tcp/127.0.0.1:7447"

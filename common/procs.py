@@ -108,14 +108,17 @@ class Proc:
 
 
 @contextlib.contextmanager
-def private_router(log_dir: Path, timeout: float = 15.0) -> Iterator[str]:
+def private_router(log_dir: Path, timeout: float = 15.0, access: Path | None = None) -> Iterator[str]:
     """A zenoh router process of its own on a free local port; yields its endpoint.
 
-    Tests and benchmarks each get one, so they never meet another run's traffic.
+    Tests and benchmarks each get one, so they never meet another run's traffic. With ``access`` (a
+    router's access file, :mod:`cli.access`) it admits only the credentials named there.
     """
     port = free_port()
     endpoint = f"tcp/127.0.0.1:{port}"
-    with Proc([PYTHON, "-m", "services.router", "--router", endpoint], log_dir / "router.log") as proc:
+    args = [PYTHON, "-m", "services.router", "--router", endpoint]
+    env = {"RTAMP_ACCESS": str(access)} if access else None
+    with Proc(args, log_dir / "router.log", env) as proc:
         wait_for(lambda: port_is_listening(port) or not proc.alive(), timeout=timeout)
         if not proc.alive():
             raise RuntimeError(f"the router on {endpoint} exited at start:\n{proc.output()}")

@@ -149,6 +149,12 @@ def _parse_args(name: str, argv: Sequence[str] | None) -> argparse.Namespace:
     return parser.parse_args(argv)
 
 
+_BUS_FILES = {"RTAMP_CREDENTIAL": "credential", "RTAMP_ACCESS": "access"}
+"""Environment variables by which a supervisor names a process its bus credential, and a router its
+access file (:class:`common.bus.BusConfig`): any component started in a process's place gets them,
+whatever its command line."""
+
+
 def _install_signals(stop: threading.Event, report_after_s: float) -> None:
     """SIGTERM and SIGINT set ``stop`` from a thread of their own, never from the handler.
 
@@ -201,6 +207,7 @@ def main_for(service_type: type[Service], argv: Sequence[str] | None = None) -> 
         overrides.append(f"robot={args.robot}")
     if args.router:
         overrides.append(f"bus.router={args.router}")
+    overrides += [f"bus.{field}={os.environ[var]}" for var, field in _BUS_FILES.items() if var in os.environ]
     try:
         config = load_config(service_type.Config, args.config, overrides)
     except RtampError as err:

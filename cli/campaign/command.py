@@ -43,7 +43,6 @@ DEFAULT_EPISODES = 2
 DEFAULT_ROOT = Path("runs/campaign")
 
 
-
 def _names(values: list[str]) -> list[str]:
     """Repeated options and comma-separated lists alike."""
     return [name.strip() for value in values for name in value.split(",") if name.strip()]
@@ -170,9 +169,10 @@ def campaign(
         int, typer.Option(min=0, help="the campaign's seed (draws and twin seeds follow from it)")
     ] = 0,
     out_dir: Annotated[
-        Path | None, typer.Option(
+        Path | None,
+        typer.Option(
             "--out", callback=writable_dir, help="results and report [default: runs/campaign/<options>]"
-        )
+        ),
     ] = None,
     as_json: Annotated[bool, typer.Option("--json", help="print the summary as one JSON object")] = False,
     timeout: Annotated[float, typer.Option(min=1.0, help="wall seconds one episode may take")] = 300.0,

@@ -25,6 +25,7 @@ from pathlib import Path
 import msgspec
 import typer
 
+from cli.access import OPERATOR
 from cli.campaign import cpu
 from cli.campaign.plan import Episode
 from cli.campaign.store import Record
@@ -71,7 +72,7 @@ class _Stack:
                 stop(left)
             try:
                 router = self._exit.enter_context(own_stack(run_dir, robot, settings, quiet=False))
-                self.bus = self._exit.enter_context(join(router, robot, "campaign"))
+                self.bus = self._exit.enter_context(join(router, robot, OPERATOR, run_dir=run_dir))
             except (typer.Exit, BusError) as error:
                 self._exit.close()
                 why = str(error) if isinstance(error, BusError) else _tail(said.getvalue())

@@ -13,6 +13,7 @@ import time
 from pathlib import Path
 from typing import Any
 
+from cli.access import OPERATOR
 from cli.console import Table, err, out, print_error
 from cli.detector.collect.store import load_demos
 from cli.lfd.episode import LfdEpisode
@@ -47,8 +48,6 @@ STALL_S = 30.0
 VERDICT_SETTINGS = {"ignore": [], "wait": ["verdicts=wait"]}
 """The executor's settings per ``--verdicts``: ``wait`` is the executor's option to wait for each
 action's final verdict and stop the task on a negative one."""
-
-
 
 
 def learned_from(demos_dir: Path, *, segments: str = "model", model: Path = MODEL_DIR) -> LearnedTask:
@@ -104,7 +103,7 @@ def run_lfd(
     episode = LfdEpisode(learned, task, Kinematics(load_robot(learned.robot)), robot=robot)
     if router:
         err.print(f"note: the detector at {router} judges with the model it was started with, not --model")
-        with join(router, robot, "lfd") as bus, recording(bus, log):
+        with join(router, robot, OPERATOR, run_dir=run_dir) as bus, recording(bus, log):
             _drive(bus, episode, 600.0)
         return episode.result()
     settings = {
@@ -112,7 +111,10 @@ def run_lfd(
         "executor": ["mode=open_loop", *VERDICT_SETTINGS[verdicts]],
         "detector": [f"model_dir={model.resolve()}"],
     }
-    with own_stack(run_dir, robot, settings, quiet=True) as own, join(own, robot, "lfd") as bus:
+    with (
+        own_stack(run_dir, robot, settings, quiet=True) as own,
+        join(own, robot, OPERATOR, run_dir=run_dir) as bus,
+    ):
         _drive(bus, episode, 600.0)
     return episode.result()
 

@@ -20,10 +20,12 @@ def test_bench_bus_json_puts_every_figure_beside_a_baseline_and_loses_nothing():
         "latency": ("p50", "p99"),
         "throughput": ("rate",),
         "recorder": ("rate",),
+        "access": ("p50", "p99", "rate"),
         "codec": ("encode", "decode"),
     }.items():
         for name in names:
             ratio = figures[group][f"{name}_ratio"]
             assert math.isfinite(ratio) and ratio > 0, (group, name, figures[group])
     assert figures["throughput"]["lost"] == 0
+    assert figures["access"]["lost"] == 0 and figures["access"]["baseline_lost"] == 0
     assert figures["recorder"]["lost"] == 0 and figures["recorder"]["recorded"] == 2000

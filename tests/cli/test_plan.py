@@ -62,7 +62,7 @@ def test_json_prints_the_answer_with_the_request_id_it_waited_for(stack):
     assert out.returncode == 1
     answer = json.loads(out.stdout)
     assert answer["layer"] == "input" and "scene 'pour'" in answer["reason"]
-    assert answer["request_id"].startswith("cli-")
+    assert answer["request_id"].startswith("operator-")
 
 
 def test_a_goal_that_is_not_a_fact_exits_2_before_joining_the_bus():

@@ -20,10 +20,10 @@ from pathlib import Path
 import msgspec
 import pytest
 
-from cli.options import bus_config
+from cli.access import OPERATOR
+from cli.options import join
 from cli.run import own_stack, run_episode, stack_settings
 from cli.scenario import find, load
-from common.bus import Bus
 from common.recording import Recording
 from services.reactivity.library import BUILTIN_DIR
 
@@ -137,7 +137,7 @@ def test_run_episode_runs_episode_after_episode_on_one_stack_each_with_its_own_r
     settings = stack_settings(plug, mode="reactive", seed=0, recording="shared.mcap")
     with (
         own_stack(tmp_path, "sim", settings, quiet=True) as router,
-        Bus(bus_config(router), "sim", "t") as bus,
+        join(router, "sim", OPERATOR, run_dir=tmp_path) as bus,
     ):
         first = run_episode(bus, plug, wall_timeout_s=120)
         second = run_episode(bus, plug, seed=0, wall_timeout_s=120)

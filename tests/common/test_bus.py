@@ -233,7 +233,8 @@ def test_close_is_idempotent(router):
 
 
 def test_an_unreachable_router_is_a_clear_error():
-    with pytest.raises(BusError, match=r"^no zenoh router answers at tcp/127.0.0.1:1 \(waited 200 ms\)$"):
+    said = r"^no zenoh router answers at tcp/127.0.0.1:1 \(waited 200 ms\), or it admits only sessions with a"
+    with pytest.raises(BusError, match=said):
         Bus(BusConfig(router="tcp/127.0.0.1:1", connect_timeout_ms=200), "sim", "x")
 
 

@@ -16,7 +16,8 @@ from pathlib import Path
 
 import msgspec
 
-from cli.options import bus_config
+from cli.access import OPERATOR
+from cli.options import join
 from cli.run import own_stack, run_episode, stack_settings
 from cli.scenario import Loaded, RunResult, find, load
 from common.bus import Bus
@@ -43,7 +44,7 @@ class Stacks:
             self.close()
             settings = stack_settings(scenario("pour"), mode=mode, seed=0, recording=f"{mode}.mcap")
             router = self._up.enter_context(own_stack(self.root / mode, ROBOT, settings, quiet=True))
-            self.bus = self._up.enter_context(Bus(bus_config(router), ROBOT, "e2e"))
+            self.bus = self._up.enter_context(join(router, ROBOT, OPERATOR, run_dir=self.root / mode))
             self.mode = mode
         return self.bus
 

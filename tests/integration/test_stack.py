@@ -19,7 +19,9 @@ from typing import Any
 
 import pytest
 
+from cli.access import OPERATOR
 from common.bus import Bus, BusConfig
+from common.errors import BusError
 from common.messages import Fact, Health, ObservedState, PlanRequest
 from common.procs import ROOT, free_port, port_is_listening, wait_for
 from common.topics import COMMAND_RESULT, OBSERVED, PLAN_REQUEST, SERVICES, health_topic
@@ -55,8 +57,12 @@ class Stack:
     def status(self) -> dict[str, Any]:
         return json.loads(self.rtamp("status", "--json").stdout)
 
-    def bus(self) -> Bus:
-        return Bus(BusConfig(router=self.router), ROBOT, "test")
+    def credential(self, identity: str) -> str:
+        return str(self.run_dir / "stack" / "credentials" / identity)
+
+    def bus(self, identity: str = OPERATOR) -> Bus:
+        """A session as one of the stack's identities (the operator's: it reads all, and asks plans)."""
+        return Bus(BusConfig(router=self.router, credential=self.credential(identity)), ROBOT, identity)
 
 
 @pytest.fixture
@@ -117,6 +123,8 @@ def test_up_brings_every_process_alive_and_down_leaves_nothing(stack):
     assert set(status["services"]) == set(SERVICES)
     assert all(s["alive"] and s["state"] == "RUNNING" for s in status["services"].values()), status
     wait_for(lambda: every_service_ready(stack), timeout=60)
+    with pytest.raises(BusError, match="admits only sessions with a credential"):
+        Bus(BusConfig(router=stack.router, connect_timeout_ms=1000), ROBOT, "outsider")
     again = stack.rtamp("up", "--router", stack.router)
     assert again.returncode == 1 and "already up" in again.stderr
     elsewhere = stack.rtamp("up", "--router", stack.router, run_dir=stack.run_dir.with_name("other"))
