@@ -192,6 +192,9 @@ INJECTION = Topic("operator", "injection", Injection)
 OPERATOR_ANSWER = Topic("operator", "answer", OperatorAnswer)
 PLAN_REQUEST = Topic("operator", "plan_request", PlanRequest)
 EPISODE = Topic("operator", "episode", EpisodeRequest)
+OPERATOR_PLAN = Topic("operator", "plan", Plan)
+"""A plan the operator hands the executor itself, not the planner's (a learned one: ``rtamp lfd run``);
+executed and judged as one from the planner."""
 
 TOPICS: dict[str, Topic] = {
     t.id: t
@@ -224,6 +227,7 @@ TOPICS: dict[str, Topic] = {
         OPERATOR_ANSWER,
         PLAN_REQUEST,
         EPISODE,
+        OPERATOR_PLAN,
     )
 }
 """Fixed topics by ``service/name``; per-service ``health`` and ``tick_ack`` come from functions."""

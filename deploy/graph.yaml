@@ -54,7 +54,7 @@ processes:
     command: $python -m services.executor
     subscribes: [planner/plan, planner/plan_failure, planner/update, planner/policy_result, twin/observed,
                  twin/world, twin/command_result, reactivity/reaction, reactivity/event, operator/answer,
-                 detector/verdict]
+                 operator/plan, detector/verdict]
     publishes:
       - executor/joint_command: JointTrajectorySegment
       - executor/gripper_command: GripperCommand
@@ -80,8 +80,8 @@ processes:
 
   detector:
     command: $python -m services.detector
-    subscribes: [planner/plan, planner/update, twin/observed, executor/expected, executor/step_event,
-                 executor/plan_event]
+    subscribes: [planner/plan, planner/update, operator/plan, twin/observed, executor/expected,
+                 executor/step_event, executor/plan_event]
     publishes:
       - detector/verdict: DetectorVerdict
       - detector/tick_ack: TickAck
@@ -94,3 +94,4 @@ external:
       - operator/injection: Injection
       - operator/answer: OperatorAnswer
       - operator/episode: EpisodeRequest
+      - operator/plan: Plan

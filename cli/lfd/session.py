@@ -29,8 +29,8 @@ from common.topics import (
     INJECTION,
     INJECTION_RESULT,
     OBSERVED,
+    OPERATOR_PLAN,
     OUTCOME,
-    PLAN,
     PLAN_EVENT,
     VERDICT,
     WORLD,
@@ -42,7 +42,8 @@ from services.detector.paths import MODEL_DIR
 __all__ = ["learned_from", "run_lfd", "show", "summary_of"]
 
 INPUTS = (OBSERVED, WORLD, OUTCOME, COMMAND_RESULT, INJECTION_RESULT, PLAN_EVENT, VERDICT)
-OUTPUTS = (EPISODE, INJECTION, PLAN)
+OUTPUTS = (EPISODE, INJECTION, OPERATOR_PLAN)
+"""The learned plan goes to the executor as the operator's (``operator/plan``), not the planner's."""
 STALL_S = 30.0
 """Wall seconds without an answer (or an observed state while the plan runs) before giving up."""
 VERDICT_SETTINGS = {"ignore": [], "wait": ["verdicts=wait"]}

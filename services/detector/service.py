@@ -35,6 +35,7 @@ from common.runtime import Service, State
 from common.topics import (
     EXPECTED,
     OBSERVED,
+    OPERATOR_PLAN,
     PLAN,
     PLAN_EVENT,
     PLAN_UPDATE,
@@ -54,7 +55,7 @@ __all__ = ["INPUTS", "DetectorConfig", "DetectorService", "load_model_dir"]
 
 log = logging.getLogger(__name__)
 
-INPUTS = (PLAN, PLAN_UPDATE, OBSERVED, EXPECTED, STEP_EVENT, PLAN_EVENT)
+INPUTS = (PLAN, PLAN_UPDATE, OPERATOR_PLAN, OBSERVED, EXPECTED, STEP_EVENT, PLAN_EVENT)
 
 
 class DetectorConfig(ServiceConfig, kw_only=True, forbid_unknown_fields=True):

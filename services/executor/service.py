@@ -55,6 +55,7 @@ from common.topics import (
     MONITOR_COMMAND,
     OBSERVED,
     OPERATOR_ANSWER,
+    OPERATOR_PLAN,
     OPERATOR_REQUEST,
     PLAN,
     PLAN_EVENT,
@@ -86,6 +87,7 @@ INPUTS = (
     REACTION_EVENT,
     POLICY_RESULT,
     OPERATOR_ANSWER,
+    OPERATOR_PLAN,
     VERDICT,
 )
 OUTPUTS = (

@@ -41,8 +41,8 @@ def test_a_process_may_publish_what_the_graph_says_and_its_health_and_subscribe_
 
 def test_the_command_line_identities_operator_commands_observer_reads_replay_only_when_started_for_it():
     grants = by_name()
-    assert set(grants["operator"].puts) == {"rt/sim/operator/" + t for t in
-                                            ("plan_request", "injection", "answer", "episode")}  # fmt: skip
+    operator = {"rt/sim/operator/" + t for t in ("plan_request", "injection", "answer", "episode", "plan")}
+    assert set(grants["operator"].puts) == operator
     assert grants["observer"].puts == () and grants["observer"].reads
     assert grants["replay"].puts == () and grants["replay"].reads
     assert by_name(replay=True)["replay"].puts == (robot_pattern("sim"),)

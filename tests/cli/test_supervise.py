@@ -75,7 +75,9 @@ def test_percent_signs_are_escaped_and_env_is_passed(tmp_path):
     g = graph.Graph(processes={"twin": graph.Process(command="$python -m x --set a=5%", env={"RATE": "90%"})})
     config = parsed(render_config(g, StackDir(tmp_path), router=ROUTER, robot="sim", workdir=tmp_path))
     assert "a=5%%" in config["program:twin"]["command"]
-    assert config["program:twin"]["environment"] == 'PYTHONUNBUFFERED="1",RATE="90%%"'
+    credential = StackDir(tmp_path).credentials / "twin"
+    expected = f'PYTHONUNBUFFERED="1",RATE="90%%",RTAMP_CREDENTIAL="{credential}"'
+    assert config["program:twin"]["environment"] == expected
 
 
 def test_env_value_with_a_quote_is_refused(tmp_path):
