@@ -86,6 +86,8 @@ class RobotDescription:
     """The MJCF's path, asked only when it is read (the vendor's package imports MuJoCo to say it)."""
     home_q: dict[str, float]
     servos: dict[str, ServoGains]
+    velocity_limits: dict[str, float]
+    """Each arm joint's top speed (rad/s), the vendor's: the twin refuses a segment that would pass it."""
     grasp_sites: dict[str, tuple[str, tuple[float, float, float]]] = field(default_factory=dict)
 
     @cached_property
@@ -189,10 +191,11 @@ def _pass_on_other_warnings(message: str) -> None:
 
 def _openarm(finger_kp: float) -> RobotDescription:
     """OpenArm bimanual v2 (Apache-2.0, package ``openarm-mujoco``): two 7-DoF arms with hinged jaws."""
-    arms, servos, home = {}, {}, {}
+    arms, servos, home, speeds = {}, {}, {}, {}
     for side, sign in (("left", 1.0), ("right", -1.0)):
         arm = _openarm_arm(side, sign)
         arms[side] = arm
+        speeds |= dict(zip(arm.joints, _OPENARM_VELOCITY_LIMITS, strict=True))
         for index, actuator in enumerate(arm.actuators):
             servos[actuator] = _OPENARM_ARM_SERVOS[index]
         servos[arm.gripper_actuator] = ServoGains(finger_kp, _OPENARM_FINGER_KV, _OPENARM_FINGER_FORCE)
@@ -205,6 +208,7 @@ def _openarm(finger_kp: float) -> RobotDescription:
         locate_mjcf=_openarm_bimanual_xml,
         home_q=home,
         servos=servos,
+        velocity_limits=speeds,
         grasp_sites={
             arm.ee_site: (f"openarm_{side}_ee_base_link", _OPENARM_GRASP_OFFSET) for side, arm in arms.items()
         },
@@ -249,6 +253,9 @@ _OPENARM_ARM_SERVOS = (
     ServoGains(30.0, 1.5, 7.0),
     ServoGains(30.0, 1.5, 7.0),
 )
+# The `<limit velocity>` of joints 1-7 in the vendor's URDF (openarm_description, v1.0; the MJCF carries
+# none), rad/s; its `<limit effort>` values are the force limits above.
+_OPENARM_VELOCITY_LIMITS = (16.754666, 16.754666, 5.445426, 5.445426, 20.943946, 20.943946, 20.943946)
 _OPENARM_FINGER_KV = 0.2
 _OPENARM_FINGER_FORCE = 7.0
 _OPENARM_FINGER_OPEN_RAD = 0.7854  # the finger joints' range end; at 0 the jaws touch

@@ -17,9 +17,18 @@ import numpy as np
 from common.messages import GripperTarget, JointTrajectory
 from services.twin.errors import CommandError
 
-__all__ = ["CheckedTrajectory", "check_gripper", "check_limits", "check_start", "check_trajectory"]
+__all__ = [
+    "CheckedTrajectory",
+    "check_gripper",
+    "check_limits",
+    "check_speeds",
+    "check_start",
+    "check_trajectory",
+]
 
 LIMIT_TOLERANCE_RAD = 1e-6
+SPEED_TOLERANCE = 1e-6
+"""A speed this fraction over a joint's limit is still within it (rounding)."""
 Limits = Mapping[str, tuple[float, float]]
 
 
@@ -82,6 +91,31 @@ def check_limits(names: Sequence[str], positions: np.ndarray, limits: Limits) ->
             raise CommandError(
                 f"{name} target {values[bad[0]]:.4f} rad at point {bad[0]} is outside its limits"
                 f" [{lo:.4f}, {hi:.4f}]"
+            )
+
+
+def check_speeds(
+    names: Sequence[str],
+    times_ns: np.ndarray,
+    positions: np.ndarray,
+    velocities: np.ndarray | None,
+    speeds: Mapping[str, float],
+) -> None:
+    """Refuse a trajectory that moves a joint faster than its velocity limit, between two points (the
+    chord: distance over time) or at a point (the velocity it states). Between points the twin
+    interpolates smoothly, so a chord within the limit keeps the motion near it."""
+    limit = np.array([speeds[name] for name in names]) * (1.0 + SPEED_TOLERANCE)
+    chords = np.abs(np.diff(positions, axis=0)) / (np.diff(times_ns)[:, None] / 1e9)
+    for where, values in (("between points {} and {}", chords), ("at point {}", velocities)):
+        if values is None:
+            continue
+        over = np.argwhere(np.abs(values) > limit)
+        if over.size:
+            point, column = over[0]
+            name = names[column]
+            raise CommandError(
+                f"{name} would move at {abs(values[point, column]):.3f} rad/s "
+                f"{where.format(point, point + 1)}, over its velocity limit {speeds[name]:.3f} rad/s"
             )
 
 

@@ -67,7 +67,7 @@ from common.messages import (
 from common.robot import RobotDescription, load_robot
 from common.robot.transforms import pose_from_arrays
 from common.trajectory import Segment, Tracker
-from services.twin.commands import check_gripper, check_limits, check_trajectory
+from services.twin.commands import check_gripper, check_limits, check_speeds, check_trajectory
 from services.twin.errors import CommandError, HeldError, InjectionError
 from services.twin.facts import ContactFacts
 from services.twin.geometry import RobotBodies
@@ -389,6 +389,7 @@ class Sim:
             times, positions = np.concatenate([[0.0], times]), np.vstack([now, positions])
             if velocities is not None:
                 velocities = np.vstack([np.zeros(len(joints)), velocities])
+        check_speeds(joints, times, positions, velocities, self.robot.velocity_limits)
         self._arms.command(joints, Segment(start_ns, times, positions, velocities))
         if lease is not None:
             self._lease_command, self._lease_until_ns = lease[0], self.time_ns + lease[1]

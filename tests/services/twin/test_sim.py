@@ -80,6 +80,20 @@ REFUSED = [
     (lambda: trajectory(RIGHT[:1]), "no points"),
     (lambda: trajectory(RIGHT[:1] * 2, (0, [0.0, 0.0])), "named twice"),
     (bad_monotonic, "increasing"),
+    (
+        lambda: trajectory(RIGHT[3:4], (0, [2.0]), (S // 10, [0.5])),
+        r"openarm_right_joint4 would move at 15.000 rad/s between points 0 and 1, over its velocity limit",
+    ),
+    (
+        lambda: JointTrajectory(
+            RIGHT[2:3], [TrajectoryPoint(0, [0.0], [0.0]), TrajectoryPoint(S, [0.1], [-6])]
+        ),
+        r"openarm_right_joint3 would move at 6.000 rad/s at point 1, over its velocity limit 5.445",
+    ),
+    (
+        lambda: trajectory(RIGHT[3:4], (S // 100, [1.35])),
+        r"openarm_right_joint4 would move at 100.000 rad/s between points 0 and 1",
+    ),
 ]
 
 
@@ -90,6 +104,15 @@ def test_bad_trajectories_are_refused_and_the_robot_keeps_holding(coaster_sim, m
     with pytest.raises(CommandError, match=reason):
         sim.command_trajectory(sim.time_ns, make())
     assert_holds(sim, before)
+
+
+def test_a_segment_at_its_joints_top_speed_is_followed(coaster_sim):
+    """5.0 rad/s on joint 4, whose limit (the vendor's) is 5.445 rad/s; the servo lags, the twin accepts."""
+    sim = coaster_sim
+    start = home(sim)[3]
+    sim.command_trajectory(sim.time_ns, trajectory(RIGHT[3:4], (0, [start]), (S // 10, [start - 0.5])))
+    steps(sim, 1.0)
+    assert abs(arm_q(sim)[3] - (start - 0.5)) < 0.01
 
 
 def test_a_refused_splice_leaves_the_running_segment_alone(coaster_sim):
