@@ -113,12 +113,18 @@ class Plan(msgspec.Struct, frozen=True):
 
 
 class PlanRequest(msgspec.Struct, frozen=True):
-    """Ask the planner for a plan that reaches ``goal`` from the observed state."""
+    """Ask the planner for a plan that reaches ``goal`` from the observed state.
+
+    ``deadline_ns`` (sim time; 0: none) is when a plan would come too late: a planner whose world is
+    past it when it takes the request answers ``expired`` instead of planning from a world that has
+    moved on.
+    """
 
     header: Header
     request_id: str
     goal: list[Fact]
     scene: str = ""
+    deadline_ns: NonNegInt = 0
 
 
 class PlanFailure(msgspec.Struct, frozen=True):

@@ -42,7 +42,8 @@ answered at once (``input`` failure, or ``not_applicable``: "the planner is
 busy"), counted in health's ``rejected``. A free-running planner answers a
 request that waited longer than ``max_wait_s`` "expired" instead of planning
 from a world that has moved on (a clocked one never does: sim time stands
-still while it works, so nothing ages). A flood of requests therefore costs a
+still while it works, so nothing ages), and any planner one whose world is
+past the request's own ``deadline_ns`` (sim time). A flood of requests therefore costs a
 bounded queue and a bounded wait, and the planner is idle again once it stops.
 """
 
@@ -292,13 +293,19 @@ class PlannerService(Service[PlannerConfig]):
         self._refuse(request, f"the planner is busy: {limit} requests wait already (max_queued); ask later")
 
     def _handle_waited(self, waiting: _Waiting) -> None:
-        """Answer a request from the queue, or say it expired if it waited too long (free running)."""
+        """Answer a request from the queue, or say it expired: its world is past its deadline, or it
+        waited too long (free running)."""
         waited, limit = time.monotonic() - waiting.at, self.config.max_wait_s
-        if not self.config.clocked and waited > limit:
+        deadline_ns = getattr(waiting.request, "deadline_ns", 0)
+        now_ns = self._observed.msg.header.stamp_ns if self._observed else 0
+        if deadline_ns and now_ns > deadline_ns:
+            past = f"past the request's deadline {deadline_ns / 1e9:.3f} s"
+            self._refuse(waiting.request, f"expired: the world is at {now_ns / 1e9:.3f} s, {past}")
+        elif not self.config.clocked and waited > limit:
             why = f"expired: it waited {waited:.1f} s for the planner (max_wait_s {limit:g})"
             self._refuse(waiting.request, why)
-            return
-        self.handle(waiting.request)
+        else:
+            self.handle(waiting.request)
 
     def _refuse(self, request: PlanRequest | ReactionRequest, why: str) -> None:
         if isinstance(request, ReactionRequest):

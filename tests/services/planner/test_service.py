@@ -503,3 +503,22 @@ def test_a_free_running_planner_answers_a_request_that_waited_too_long_expired(r
         expired = answers.wait("r-waits")
     assert isinstance(expired, PlanFailure) and expired.layer == "input"
     assert expired.reason.startswith("expired: it waited") and "max_wait_s 0.5" in expired.reason
+
+
+def test_a_request_whose_world_is_past_its_deadline_is_answered_expired_and_one_in_time_is_planned(
+    planner_here, bus
+):
+    """Sim time, so it holds in lockstep too: the observed state the planner has when it takes the
+    request is 5 s; a deadline of 4 s is past, one of 6 s is not."""
+    answers = Answers(bus)
+    sim = Sim("coaster", 0)
+    sim.inject(SetNoise())
+    bus.publisher(OBSERVED).publish(sim.observe(Header("sim", 0, 5_000_000_000)))
+    requests = bus.publisher(PLAN_REQUEST)
+    for request_id, deadline_s in (("r-late", 4), ("r-in-time", 6)):
+        header = Header(robot="sim", seq=0, stamp_ns=5_000_000_000)
+        requests.publish(PlanRequest(header, request_id, ON_COASTER, deadline_ns=deadline_s * 1_000_000_000))
+    late = answers.wait("r-late")
+    assert isinstance(late, PlanFailure) and late.layer == "input"
+    assert late.reason == "expired: the world is at 5.000 s, past the request's deadline 4.000 s"
+    assert isinstance(answers.wait("r-in-time"), Plan)
