@@ -11,7 +11,7 @@ from collections.abc import Iterator
 from contextlib import ExitStack, contextmanager
 from pathlib import Path
 
-from benchmarks.peer import FLOOD, PING, PONG, peer_name
+from benchmarks.peer import FLOOD, FLOOD_ROUTER, PING, PONG, peer_name
 from cli.access import Grant, grants, write
 from cli.graph import load
 from cli.supervise import StackDir
@@ -63,8 +63,10 @@ def sides(work: Path) -> Iterator[dict[str, Side]]:
     write(acl, [*grants(load(), "sim"), *_bench_grants()], "sim")
     (work / "open").mkdir()
     with ExitStack() as stack:
-        open_router = stack.enter_context(private_router(work / "open"))
-        acl_router = stack.enter_context(private_router(work / "acl", access=acl.access))
+        open_router = stack.enter_context(private_router(work / "open", settings=FLOOD_ROUTER))
+        acl_router = stack.enter_context(
+            private_router(work / "acl", access=acl.access, settings=FLOOD_ROUTER)
+        )
         sides = {"open": Side(open_router, None), "acl": Side(acl_router, acl.credentials)}
         for side in sides.values():
             stack.callback(side.bus.close)

@@ -24,9 +24,10 @@ from mcap.reader import make_reader
 
 from benchmarks.access import sides
 from benchmarks.payloads import observed_state
-from benchmarks.peer import FLOOD, PING, PONG, peer_name, raw_publisher
+from benchmarks.peer import FLOOD, FLOOD_ROUTER, PING, PONG, peer_name, raw_publisher
 from common import codec
 from common.bus import Bus, BusConfig
+from common.errors import RtampError
 from common.messages import ObservedState
 from common.procs import PYTHON, Proc, private_router, wait_for
 from common.topics import OBSERVED
@@ -48,22 +49,28 @@ def _peer(router: str, work: Path, mode: str, typed: bool, *extra: str) -> Proc:
     return Proc(args + (["--typed"] if typed else []), work / f"{peer_name(mode, typed)}.log")
 
 
-def _round_trips(sends: dict[str, tuple[Any, threading.Event]], rounds: int) -> dict[str, dict[str, float]]:
+def _round_trips(
+    sends: dict[str, tuple[Any, threading.Event]], rounds: int, *, warmup: int = 100, min_s: float = 0.0
+) -> dict[str, dict[str, float]]:
     """Round trips in microseconds of each variant (a send and the event its pong sets), alternating
     variant by variant within each round: that puts them all under the same momentary load, which on a
-    noisy machine matters more than any other precaution. The first 100 rounds warm up."""
+    noisy machine matters more than any other precaution. The first ``warmup`` rounds are not counted;
+    the counted ones go on for at least ``min_s``."""
     samples: dict[str, list[float]] = {name: [] for name in sends}
-    for i in range(rounds + 100):
+    began, i = time.monotonic(), 0
+    while i < rounds + warmup or time.monotonic() - began < min_s:
         for name, (send, got) in sends.items():
             got.clear()
             start = time.perf_counter()
             send()
-            if not got.wait(2.0):
-                raise RuntimeError(f"no pong for ping {i} ({name})")
-            if i >= 100:
+            if not got.wait(10.0):
+                raise RtampError(f"no answer to round trip {i} ({name}) within 10 s: the bus stalled")
+            if i >= warmup:
                 samples[name].append((time.perf_counter() - start) * 1e6)
+        i += 1
     return {
-        name: {"p50_us": statistics.median(s), "p99_us": _percentile(s, 0.99)} for name, s in samples.items()
+        n: {"p50_us": statistics.median(s), "p99_us": _percentile(s, 0.99), "max_us": max(s)}
+        for n, s in samples.items()
     }
 
 
@@ -201,7 +208,10 @@ def run(rounds: int = 2000, flood: int = 50000, recorded: int = 40000) -> dict[s
     sys.setswitchinterval(0.001)
     with tempfile.TemporaryDirectory(prefix="rtamp-bench-") as tmp:
         work = Path(tmp)
-        with private_router(work) as router, Bus(BusConfig(router=router), "sim", "bench") as bus:
+        with (
+            private_router(work, settings=FLOOD_ROUTER) as router,
+            Bus(BusConfig(router=router), "sim", "bench") as bus,
+        ):
             latency = _latency(bus, router, work, rounds)
             raw = _throughput(bus, router, work, False, flood)
             typed = _throughput(bus, router, work, True, flood)

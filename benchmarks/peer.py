@@ -18,15 +18,22 @@ import zenoh
 
 from common.bus import QOS, Bus, BusConfig, encoding_for
 from common.messages import ObservedState
-from common.topics import Topic
+from common.topics import ROOT, Topic
 
-__all__ = ["FLOOD", "PING", "PONG", "peer_name"]
+__all__ = ["FLOOD", "FLOOD_ROUTER", "PING", "PONG", "SAFETY_PING", "SAFETY_PONG", "peer_name"]
 
 # Command traffic (never dropped: the throughput test counts every message); the raw side's publishers
 # are declared with the same class's QoS (raw_publisher), so both sides of each ratio travel alike.
 PING = {True: Topic("bench", "ping", ObservedState), False: Topic("bench", "raw_ping", ObservedState)}
 PONG = {True: Topic("bench", "pong", ObservedState), False: Topic("bench", "raw_pong", ObservedState)}
 FLOOD = Topic("bench", "flood", ObservedState)
+FLOOD_ROUTER = ("bus.stuck_close_ms=5000",)
+"""The throughput figures are of floods that block on congestion and lose nothing: their routers slow a
+publisher down for a reader that falls behind (zenoh's 5 s) instead of cutting the reader as a stack's
+router does after :attr:`common.bus.BusConfig.stuck_close_ms`."""
+SAFETY_PING = Topic("bench", "safety_ping", ObservedState, "safety")
+SAFETY_PONG = Topic("bench", "safety_pong", ObservedState, "safety")
+"""Round trips of safety traffic (a reaction's class): the echo peer answers these too."""
 
 
 def raw_publisher(bus: Bus, topic: Topic) -> zenoh.Publisher:
@@ -49,6 +56,7 @@ def peer_name(mode: str, typed: bool) -> str:
 def _echo(bus: Bus, typed: bool) -> None:
     if typed:
         bus.subscribe(PING[True], bus.publisher(PONG[True]).publish)
+        bus.subscribe(SAFETY_PING, bus.publisher(SAFETY_PONG).publish)
     else:
         pong = raw_publisher(bus, PONG[False])
         bus.subscribe_raw(PING[False].key("sim"), lambda s: pong.put(s.payload))
@@ -71,7 +79,7 @@ def _count(bus: Bus, typed: bool, expected: int, done: threading.Event) -> list[
 
 def main() -> int:
     parser = argparse.ArgumentParser()
-    parser.add_argument("mode", choices=["echo", "count"])
+    parser.add_argument("mode", choices=["echo", "count", "sink"])
     parser.add_argument("--typed", action="store_true")
     parser.add_argument("--router", required=True)
     parser.add_argument("--credential", default="", help="bus credential file (a router with access control)")
@@ -85,10 +93,12 @@ def main() -> int:
         stamps: list[float] = []
         if args.mode == "echo":
             _echo(bus, args.typed)
+        elif args.mode == "sink":  # takes everything, does nothing with it: stopped, it stops reading
+            bus.subscribe_raw(f"{ROOT}/sim/**", lambda _s: None)
         else:
             stamps = _count(bus, args.typed, args.expected, done)
         bus.declare_alive()
-        if args.mode == "echo":
+        if args.mode in ("echo", "sink"):
             signal.signal(signal.SIGTERM, lambda *_: done.set())
             done.wait()
         else:

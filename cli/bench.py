@@ -107,6 +107,41 @@ def up(
     _show(run(starts=starts, cold_starts=cold_starts, busy=busy), as_json, "rtamp bench up")
 
 
+@bench_app.command("fuzz")
+def fuzz(
+    as_json: Annotated[bool, typer.Option("--json", help="print the figures as JSON")] = False,
+    per_key: Annotated[int, typer.Option(min=1, help="bad payloads per subscribed key")] = 10_000,
+    seed: Annotated[int, typer.Option(min=0, help="seed of the payloads")] = 0,
+) -> None:
+    """A stack's every input fuzzed with its publisher's credential: crashes, rejects counted, and how
+    soon every service is ready and the planner answers again."""
+    from benchmarks.fuzz import run
+
+    _show(run(per_key=per_key, seed=seed), as_json, "rtamp bench fuzz")
+
+
+@bench_app.command("stall")
+def stall(
+    as_json: Annotated[bool, typer.Option("--json", help="print the figures as JSON")] = False,
+    rounds: Annotated[
+        int, typer.Option(min=1, help="round trips per class, before and after the stop")
+    ] = 1500,
+    load_hz: Annotated[
+        float, typer.Option(min=1.0, help="32 KiB command samples per second meanwhile")
+    ] = 200.0,
+    stuck_close_ms: Annotated[
+        int | None,
+        typer.Option(min=1, help="the router's wait before it cuts a stuck reader [default: the stack's]"),
+    ] = None,
+) -> None:
+    """Round trips of commands and safety traffic while a subscriber of everything is stopped (SIGSTOP),
+    beside the same round trips before it was."""
+    from benchmarks.stall import run
+
+    figures = run(rounds=rounds, load_hz=load_hz, stuck_close_ms=stuck_close_ms)
+    _show(figures, as_json, "rtamp bench stall")
+
+
 def _numbers(text: str, kind: type[int] | type[float], option: str) -> tuple:
     """``10,100,1000`` as positive numbers of ``kind``; anything else is refused naming the option."""
     try:

@@ -86,6 +86,14 @@ class BusConfig(msgspec.Struct, frozen=True, forbid_unknown_fields=True):
     connect_timeout_ms: Annotated[int, msgspec.Meta(ge=0)] = 10000
     credential: str = ""
     access: str = ""
+    stuck_close_ms: Annotated[int, msgspec.Meta(ge=1, le=60_000)] = 40
+    """(Router) How long a sample that must not be dropped waits for room toward a peer that no longer
+    reads before the router closes that peer's link (zenoh's ``wait_before_close``, 5 s by default, in
+    which one stopped subscriber held up everyone's commands). Shorter than the twin's command lease
+    (50 ms), so a stuck reader cannot cost the arm its lease; long enough for a reader's pause under load
+    once its socket's buffers and the router's queue toward it (:data:`ROUTER_QUEUE_BATCHES`) are full.
+    A flood faster than its reader can take is cut rather than slowed: the throughput benchmarks start
+    their routers with zenoh's 5 s (``rtamp bench bus``; ``rtamp bench stall`` measures this default)."""
 
     def zenoh_config(self) -> zenoh.Config:
         cfg = zenoh.Config()
@@ -100,6 +108,10 @@ class BusConfig(msgspec.Struct, frozen=True, forbid_unknown_fields=True):
         if self.mode == "router":
             cfg.insert_json5("listen/endpoints", json.dumps(self.listen or [self.router]))
             cfg.insert_json5("connect/endpoints", "[]")
+            block = "transport/link/tx/queue/congestion_control/block/wait_before_close"
+            cfg.insert_json5(block, str(self.stuck_close_ms * 1000))
+            for priority in _DEEP_QUEUES:
+                cfg.insert_json5(f"transport/link/tx/queue/size/{priority}", str(ROUTER_QUEUE_BATCHES))
             if self.access:
                 users, acl = read_access(self.access)
                 cfg.insert_json5("transport/auth/usrpwd/dictionary_file", json.dumps(users))
@@ -113,6 +125,12 @@ class BusConfig(msgspec.Struct, frozen=True, forbid_unknown_fields=True):
             )
             cfg.insert_json5("listen/endpoints", "[]")
         return cfg
+
+
+ROUTER_QUEUE_BATCHES = 16
+"""Batches (64 KiB each, allocated as needed) a router queues toward one peer per priority of the
+stack's traffic, zenoh's default being 2: a reader's short pause is absorbed before anyone waits."""
+_DEEP_QUEUES = ("real_time", "data")
 
 
 class Access(msgspec.Struct, frozen=True, forbid_unknown_fields=True):

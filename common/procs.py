@@ -108,15 +108,19 @@ class Proc:
 
 
 @contextlib.contextmanager
-def private_router(log_dir: Path, timeout: float = 15.0, access: Path | None = None) -> Iterator[str]:
+def private_router(
+    log_dir: Path, timeout: float = 15.0, access: Path | None = None, settings: Sequence[str] = ()
+) -> Iterator[str]:
     """A zenoh router process of its own on a free local port; yields its endpoint.
 
     Tests and benchmarks each get one, so they never meet another run's traffic. With ``access`` (a
-    router's access file, :mod:`cli.access`) it admits only the credentials named there.
+    router's access file, :mod:`cli.access`) it admits only the credentials named there; ``settings``
+    are its ``--set`` overrides.
     """
     port = free_port()
     endpoint = f"tcp/127.0.0.1:{port}"
     args = [PYTHON, "-m", "services.router", "--router", endpoint]
+    args += [arg for setting in settings for arg in ("--set", setting)]
     env = {"RTAMP_ACCESS": str(access)} if access else None
     with Proc(args, log_dir / "router.log", env) as proc:
         wait_for(lambda: port_is_listening(port) or not proc.alive(), timeout=timeout)

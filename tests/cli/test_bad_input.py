@@ -54,6 +54,8 @@ ROWS: list[tuple[str, int, str]] = [
     ("log recover {text_mcap}", 2, "not an MCAP file"),
     ("log recover {good_mcap} -o {a_file}/x.mcap", 2, "choose another path"),
     ("bench bus --rounds 0", 2, "--rounds"),
+    ("bench fuzz --per-key 0", 2, "--per-key"),
+    ("bench stall --rounds 0", 2, "--rounds"),
     ("acl show --graph {a_file}", 2, "graph"),
     ("bench twin --sim-s 0", 2, "--sim-s"),
     ("bench reactivity --sizes a,b", 2, "not a comma-separated list"),
