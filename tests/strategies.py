@@ -7,6 +7,7 @@ by the property tests without anyone writing a strategy for it. Types whose
 
 from __future__ import annotations
 
+import math
 from functools import cache
 from typing import Any
 
@@ -20,6 +21,7 @@ from common.messages import (
     JointTrajectory,
     ObjectDescription,
     ObjectPart,
+    Quat,
     TrajectoryPoint,
 )
 from common.messages.world import SIZES
@@ -125,7 +127,18 @@ def _sized(cls: type) -> st.SearchStrategy[Any]:
     return build()
 
 
+@st.composite
+def _unit_quat(draw: st.DrawFn) -> Quat:
+    """A rotation: four components of a random direction in R^4, normalised."""
+    parts = draw(
+        st.lists(st.floats(-1.0, 1.0), min_size=4, max_size=4).filter(lambda v: sum(x * x for x in v) > 1e-6)
+    )
+    norm = math.sqrt(sum(x * x for x in parts))
+    return Quat(*(x / norm for x in parts))
+
+
 _SPECIAL = {
+    Quat: _unit_quat,
     JointState: _joint_state,
     JointTrajectory: _trajectory,
     ObjectPart: lambda: _sized(ObjectPart),

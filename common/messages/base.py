@@ -12,6 +12,7 @@ Conventions, stated once for the whole system:
 
 from __future__ import annotations
 
+import math
 import sys
 from typing import Annotated
 
@@ -55,13 +56,23 @@ class Vec3(msgspec.Struct, frozen=True, array_like=True):
     z: Finite = 0.0
 
 
+UNIT_TOLERANCE = 1e-3
+"""How far a quaternion's norm may be from 1 (float32 round trips, sums of noisy rotations)."""
+
+
 class Quat(msgspec.Struct, frozen=True, array_like=True):
-    """A rotation as a unit quaternion, encoded as ``[w, x, y, z]``."""
+    """A rotation as a unit quaternion, encoded as ``[w, x, y, z]``; one whose norm is off 1 by more
+    than :data:`UNIT_TOLERANCE` is refused (decoding it fails), since no rotation has it."""
 
     w: Finite = 1.0
     x: Finite = 0.0
     y: Finite = 0.0
     z: Finite = 0.0
+
+    def __post_init__(self) -> None:
+        norm = math.sqrt(self.w * self.w + self.x * self.x + self.y * self.y + self.z * self.z)
+        if not abs(norm - 1.0) <= UNIT_TOLERANCE:
+            raise ValueError(f"a quaternion must be of unit length, this one's norm is {norm:.6g}")
 
 
 class Pose(msgspec.Struct, frozen=True):

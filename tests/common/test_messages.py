@@ -23,6 +23,7 @@ from common.messages import (
     JointTrajectorySegment,
     ObservedState,
     Pose,
+    Quat,
     TrajectoryPoint,
     Vec3,
 )
@@ -129,6 +130,15 @@ def test_trajectory_refuses_non_monotonic_times():
 def test_quaternion_travels_as_w_x_y_z():
     raw = codec.encode_json(Pose())
     assert raw == b'{"position":[0.0,0.0,0.0],"orientation":[1.0,0.0,0.0,0.0]}'
+
+
+def test_a_quaternion_of_other_than_unit_length_is_refused_built_or_decoded():
+    with pytest.raises(ValueError, match=r"unit length, this one's norm is 0\.5"):
+        Quat(0.5, 0.0, 0.0, 0.0)
+    with pytest.raises(DecodeError, match=r"norm is 2 - at `\$.orientation`"):
+        codec.decode_json(b'{"position":[0,0,0],"orientation":[2.0,0,0,0]}', Pose)
+    turned = codec.decode_json(b'{"position":[0,0,0],"orientation":[0.0,0.6,0.0,0.8]}', Pose)
+    assert turned.orientation.z == 0.8
 
 
 def test_policy_severity_follows_the_escalation_order():
