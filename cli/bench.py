@@ -142,6 +142,18 @@ def stall(
     _show(figures, as_json, "rtamp bench stall")
 
 
+@bench_app.command("cycles")
+def cycles(
+    as_json: Annotated[bool, typer.Option("--json", help="print the figures as JSON")] = False,
+    count: Annotated[int, typer.Option("--cycles", min=1, help="ups and downs")] = 100,
+    busy: Annotated[int, typer.Option(min=0, help="busy CPU loops running meanwhile (load)")] = 0,
+) -> None:
+    """The stack up and down again and again: processes SIGKILLed (must be none) and each down's time."""
+    from benchmarks.cycles import run
+
+    _show(run(cycles=count, busy=busy), as_json, "rtamp bench cycles")
+
+
 def _numbers(text: str, kind: type[int] | type[float], option: str) -> tuple:
     """``10,100,1000`` as positive numbers of ``kind``; anything else is refused naming the option."""
     try:

@@ -56,6 +56,7 @@ ROWS: list[tuple[str, int, str]] = [
     ("bench bus --rounds 0", 2, "--rounds"),
     ("bench fuzz --per-key 0", 2, "--per-key"),
     ("bench stall --rounds 0", 2, "--rounds"),
+    ("bench cycles --cycles 0", 2, "--cycles"),
     ("acl show --graph {a_file}", 2, "graph"),
     ("bench twin --sim-s 0", 2, "--sim-s"),
     ("bench reactivity --sizes a,b", 2, "not a comma-separated list"),
