@@ -12,12 +12,14 @@ from __future__ import annotations
 
 import difflib
 import shlex
+import sys
 from collections.abc import Iterator, Mapping
 from pathlib import Path
 from string import Template
 from typing import Annotated, Any, Literal, NamedTuple, TypeVar
 
 import msgspec
+import typer
 
 from common.errors import ConfigError, KeyError_
 from common.topics import TOPICS, Topic, check_segment, health_topic, tick_ack_topic
@@ -35,6 +37,7 @@ __all__ = [
     "load",
     "problems",
     "program_argv",
+    "register",
     "swapped",
     "uses",
 ]
@@ -265,3 +268,74 @@ def program_argv(
     if not argv:
         raise ConfigError(f"process {name}: command is empty")
     return [*argv, "--router", router, "--robot", robot]
+
+
+graph_app = typer.Typer(help="The process graph of a stack.", no_args_is_help=True)
+
+_CLASS = {
+    "safety": "safety: block, real-time, express",
+    "command": "command: block, data",
+    "state": "state: drop, data",
+}
+"""How each traffic class travels (:data:`common.bus.QOS`), in words."""
+
+
+def _edges(graph: Graph) -> Iterator[tuple[str, str, Topic]]:
+    """``(publisher, subscriber, topic)`` for every subscription of a process ("**": every topic)."""
+    publishers = _publishers(graph)
+    for name, node in graph.processes.items():
+        for use in uses(node.subscribes):
+            ids = sorted(publishers) if use.id == ALL else [use.id]
+            for topic_id in ids:
+                topic = catalogued(topic_id)
+                if topic is not None and topic_id in publishers:
+                    yield publishers[topic_id], name, topic
+
+
+def _dot(graph: Graph) -> str:
+    """Graphviz: processes as boxes, external sources as ellipses, one edge per topic and reader."""
+    lines = ["digraph stack {", "  rankdir=LR;", '  node [shape=box, fontname="Helvetica"];']
+    lines += [f'  "{name}" [shape=ellipse, style=dashed];' for name in graph.external]
+    style = {"safety": ' color="red" penwidth=2', "command": "", "state": ' style="dashed"'}
+    for source, reader, topic in _edges(graph):
+        label = f"{topic.name} ({topic.type.__name__})"
+        lines.append(f'  "{source}" -> "{reader}" [label="{label}"{style[topic.traffic]}];')
+    return "\n".join([*lines, "}"]) + "\n"
+
+
+@graph_app.command("show")
+def show(
+    path: Annotated[Path, typer.Option("--graph", help="process graph file.")] = DEFAULT_GRAPH,
+    dot: Annotated[bool, typer.Option("--dot", help="print Graphviz DOT (`| dot -Tsvg`) instead.")] = False,
+) -> None:
+    """Each process's inputs and outputs with their types and how they travel; `--dot` draws it."""
+    from cli.console import USAGE, Table, fail, out
+
+    try:
+        graph = check(load(path), path)
+    except ConfigError as error:
+        raise fail(str(error), USAGE) from None
+    if dot:
+        sys.stdout.write(_dot(graph))
+        return
+    table = Table("process", "direction", "topic", "type", "travels as", title=f"process graph {path}")
+    publishers = _publishers(graph)
+    for name, node in (*graph.processes.items(), *graph.external.items()):
+        own = [health_topic(name)] if name in graph.processes else []
+        outputs = [*(catalogued(u.id) for u in uses(node.publishes)), *own]
+        inputs = [] if isinstance(node, Source) else list(uses(node.subscribes))
+        for use in inputs:
+            topic = catalogued(use.id)
+            if use.id == ALL:
+                table.add_row(name, "in", "** (every topic)", "any", "as published")
+            elif topic is not None:
+                by = publishers.get(use.id, "?")
+                table.add_row(name, "in", f"{use.id} (from {by})", topic.type.__name__, _CLASS[topic.traffic])
+        for topic in outputs:
+            if topic is not None:
+                table.add_row(name, "out", topic.id, topic.type.__name__, _CLASS[topic.traffic])
+    out.print(table)
+
+
+def register(app: typer.Typer) -> None:
+    app.add_typer(graph_app, name="graph")

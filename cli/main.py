@@ -26,6 +26,7 @@ from cli import (
     campaign,
     demo,
     detector,
+    graph,
     introspect,
     plan,
     recording,
@@ -52,7 +53,7 @@ app = typer.Typer(
 )
 
 COMMANDS = (stack, access, introspect, recording, bench, demo, twin, rt, plan, teleop, run, campaign)
-COMMANDS += (detector,)
+COMMANDS += (detector, graph)
 for module in COMMANDS:
     module.register(app)
 cli.lfd.register(app)

@@ -58,6 +58,7 @@ ROWS: list[tuple[str, int, str]] = [
     ("bench stall --rounds 0", 2, "--rounds"),
     ("bench cycles --cycles 0", 2, "--cycles"),
     ("acl show --graph {a_file}", 2, "graph"),
+    ("graph show --graph {a_file}", 2, "graph"),
     ("bench twin --sim-s 0", 2, "--sim-s"),
     ("bench reactivity --sizes a,b", 2, "not a comma-separated list"),
     ("bench planner --reps 0", 2, "--reps"),

@@ -5,11 +5,14 @@ from __future__ import annotations
 from pathlib import Path
 
 import pytest
+from typer.testing import CliRunner
 
 from cli import graph
+from cli.main import app
 from common.errors import ConfigError
 from common.topics import SERVICES
 
+runner = CliRunner()
 GOOD = """
 processes:
   router: {command: $python -m services.router, priority: 10}
@@ -167,3 +170,30 @@ def test_unknown_variable_in_a_command_is_named():
             router="e",
             robot="r",
         )
+
+
+def test_graph_show_lists_each_input_with_its_publisher_and_how_it_travels():
+    done = runner.invoke(app, ["graph", "show"], env={"COLUMNS": "200"})
+    assert done.exit_code == 0, done.output
+    lease = next(line for line in done.output.splitlines() if "executor/lease (from executor)" in line)
+    assert line_cells(lease)[:2] == ["twin", "in"] and "safety: block, real-time, express" in lease
+    assert any("operator/plan (from operator)" in line for line in done.output.splitlines())
+
+
+def test_graph_show_dot_draws_one_edge_per_reader_of_a_topic():
+    done = runner.invoke(app, ["graph", "show", "--dot"])
+    assert done.exit_code == 0, done.output
+    assert done.output.startswith("digraph stack {")
+    assert '"executor" -> "twin" [label="lease (CommandLease)" color="red" penwidth=2];' in done.output
+    assert '"twin" -> "planner" [label="observed (ObservedState)" style="dashed"];' in done.output
+
+
+def test_graph_show_refuses_a_graph_that_does_not_hold_together(tmp_path):
+    done = runner.invoke(
+        app, ["graph", "show", "--graph", str(write(tmp_path, GOOD.replace("twin/observed", "twin/x")))]
+    )
+    assert done.exit_code == 2 and "not in the topic catalogue" in done.output
+
+
+def line_cells(line: str) -> list[str]:
+    return [cell.strip() for cell in line.strip("│ ").split("│")]
