@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import importlib
 from pathlib import Path
 
 import pytest
@@ -197,3 +198,14 @@ def test_graph_show_refuses_a_graph_that_does_not_hold_together(tmp_path):
 
 def line_cells(line: str) -> list[str]:
     return [cell.strip() for cell in line.strip("│ ").split("│")]
+
+
+@pytest.mark.parametrize(
+    "module", ["services.executor.service", "services.reactivity.service", "services.detector.service"]
+)
+def test_a_services_inputs_in_code_are_its_subscriptions_in_the_shipped_graph(module):
+    """Until one runtime takes each process's inputs from the graph, the two lists must not drift."""
+    service = importlib.import_module(module)
+    name = module.split(".")[1]
+    stated = {use.id for use in graph.uses(graph.load().processes[name].subscribes)}
+    assert {topic.id for topic in service.INPUTS} == stated
