@@ -15,7 +15,7 @@ def observed_state(seq: int) -> ObservedState:
     """Two 7-DoF arms and grippers, five objects, two end effectors, a few facts (~1 kB)."""
     names = ARM_JOINTS + GRIPPERS
     n = len(names)
-    pose = Pose(position=Vec3(0.31, -0.12, 0.05), orientation=Quat(0.92, 0.0, 0.38, 0.0))
+    pose = Pose(position=Vec3(0.31, -0.12, 0.05), orientation=Quat(0.92, 0.0, 0.391918, 0.0))
     return ObservedState(
         header=Header(robot="sim", seq=seq, stamp_ns=seq * 2_000_000),
         joints=JointState(

@@ -88,7 +88,8 @@ def run(rounds: int = 1500, load_hz: float = 200.0, stuck_close_ms: int | None =
                     sink.signal(signal.SIGCONT)
             finally:
                 stop.set()
-                loader.join(timeout=5)
+                if loader.is_alive():
+                    loader.join(timeout=5)
                 echo.stop()
                 sink.stop()
     return {

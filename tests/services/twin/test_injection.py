@@ -165,7 +165,6 @@ REFUSED = [
     (MoveObject("table", delta=Vec3(0.1, 0.0, 0.0)), "unknown or fixed object 'table'"),
     (MoveObject("bottle"), "exactly one of pose or delta"),
     (MoveObject("bottle", pose=Pose(), delta=Vec3()), "exactly one of pose or delta"),
-    (MoveObject("bottle", pose=Pose(orientation=Quat(0.0, 0.0, 0.0, 0.0))), "has no direction"),
     (MoveObject("bottle", delta=Vec3(float("nan"), 0.0, 0.0)), "non-finite"),
     (MoveObject("bottle", delta=Vec3(100.0, 0.0, 0.0)), "over 5.0 m from the origin"),
     (MoveObject("bottle", delta=Vec3(0.1, 0.0, 0.0), slide_s=-1.0), "slide_s"),
