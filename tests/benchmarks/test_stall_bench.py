@@ -5,7 +5,6 @@ from __future__ import annotations
 
 import math
 
-
 from benchmarks.stall import run
 
 
