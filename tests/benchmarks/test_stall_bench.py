@@ -13,4 +13,3 @@ def test_round_trips_go_on_while_a_subscriber_of_everything_is_stopped():
     for name in ("p50", "p99", "safety_p99"):
         ratio = figures[f"{name}_ratio"]
         assert math.isfinite(ratio) and ratio > 0, (name, figures)
-
