@@ -3,14 +3,16 @@
 Each cycle is :func:`cli.stack.bring_up` of the shipped graph on a private port and run directory, then
 :func:`cli.supervise.stop`, which SIGTERMs the processes in reverse priority and SIGKILLs any still
 running 5 s after (supervisord's ``stopwaitsecs``); a SIGKILL means a service ignored SIGTERM or hung
-in its shutdown. ``busy`` runs that many busy CPU loops throughout (load). Figures: the processes
-SIGKILLed over all cycles, and each ``down``'s time (median, p99, slowest) beside each ``up``'s.
+in its shutdown (that cycle's logs are kept in :data:`KEPT`). ``busy`` runs that many busy CPU loops
+throughout (load). Figures: the processes SIGKILLed over all cycles, and each ``down``'s time (median,
+p99, slowest) beside each ``up``'s.
 
 Targets: no process ever SIGKILLed; every ``down`` within 3 s.
 """
 
 from __future__ import annotations
 
+import shutil
 import statistics
 import tempfile
 import time
@@ -28,6 +30,8 @@ from common.procs import free_port
 __all__ = ["TARGET_DOWN_S", "run"]
 
 TARGET_DOWN_S = 3.0
+KEPT = Path("runs/bench/cycles")
+"""Where the logs of a cycle that had to SIGKILL are kept (each service's, its stop report included)."""
 _QUIET = Console(quiet=True)
 
 
@@ -43,7 +47,10 @@ def _cycle(work: Path) -> tuple[float, float, list[str]]:
     left = stop(stack)
     down_s = time.monotonic() - began
     by_supervisor = [line for line in stack.daemon_log.read_text().splitlines() if "SIGKILL" in line]
-    return up_s, down_s, by_supervisor + [f"pid {pid} (by rtamp down)" for pid in left]
+    killed = by_supervisor + [f"pid {pid} (by rtamp down)" for pid in left]
+    if killed:  # keep the evidence: a service still alive 3 s after SIGTERM wrote its threads' stacks
+        shutil.copytree(stack.logs, KEPT / run_dir.name, dirs_exist_ok=True)
+    return up_s, down_s, killed
 
 
 def run(*, cycles: int = 100, busy: int = 0) -> dict[str, Any]:
@@ -60,6 +67,7 @@ def run(*, cycles: int = 100, busy: int = 0) -> dict[str, Any]:
             "busy_loops": busy,
             "sigkilled": len(killed),
             "killed": "; ".join(killed[:3]) or "-",
+            "logs_kept_in": str(KEPT.resolve()) if killed else "-",
             "down_median_s": statistics.median(downs),
             "down_p99_s": _percentile(downs, 0.99),
             "down_max_s": max(downs),
