@@ -30,7 +30,7 @@ from common.bus import Bus, BusConfig
 from common.errors import RtampError
 from common.messages import ObservedState
 from common.procs import PYTHON, Proc, private_router, wait_for
-from common.topics import OBSERVED
+from common.topics import OBSERVED, Topic
 
 __all__ = ["run"]
 
@@ -72,6 +72,18 @@ def _round_trips(
         n: {"p50_us": statistics.median(s), "p99_us": _percentile(s, 0.99), "max_us": max(s)}
         for n, s in samples.items()
     }
+
+
+def typed_sends(bus: Bus, pairs: dict[str, tuple[Topic, Topic]]) -> dict[str, tuple[Any, threading.Event]]:
+    """For :func:`_round_trips`: per name, a send of an observed state on its ping topic, and the event
+    its echo on the pong topic sets."""
+    msg, sends = observed_state(0), {}
+    for name, (ping_topic, pong_topic) in pairs.items():
+        got = threading.Event()
+        bus.subscribe(pong_topic, lambda _m, got=got: got.set())
+        ping = bus.publisher(ping_topic)
+        sends[name] = (lambda ping=ping: ping.publish(msg), got)
+    return sends
 
 
 def _latency(bus: Bus, router: str, work: Path, rounds: int) -> dict[str, dict[str, float]]:
@@ -134,14 +146,10 @@ def _access(work: Path, rounds: int, count: int) -> dict[str, dict[str, float]]:
     with sides(work) as both:
         peers = [side.peer(work / name, "echo") for name, side in both.items()]
         try:
-            msg = observed_state(0)
             sends = {}
             for name, side in both.items():
                 _wait_alive(side.bus, peer_name("echo", True))
-                got = threading.Event()
-                side.bus.subscribe(PONG[True], lambda _m, got=got: got.set())
-                ping = side.bus.publisher(PING[True])
-                sends[name] = (lambda ping=ping: ping.publish(msg), got)
+                sends |= typed_sends(side.bus, {name: (PING[True], PONG[True])})
             figures = _round_trips(sends, rounds)
         finally:
             for peer in peers:

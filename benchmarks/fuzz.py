@@ -34,7 +34,7 @@ import msgspec.inspect as mi
 import zenoh
 from rich.console import Console
 
-from cli.access import grants
+from cli.access import Grant, grants
 from cli.graph import load
 from cli.stack import DEFAULT_BUDGET_S, bring_up
 from cli.supervise import StackDir, stop
@@ -126,7 +126,8 @@ def payloads(type_: Any, rng: random.Random, n: int) -> Iterator[tuple[str, byte
     others = sorted({t.type for t in TOPICS.values()} - {type_}, key=lambda t: t.__name__)
     # another type's message named as this one's decodes as this one where its fields are a superset
     # (unknown fields are ignored): those are sent naming their own type only
-    foreign = [t for t in others if not _decodes(example(t), type_)]
+    encoded = {t: codec.encode(example(t)) for t in others}
+    foreign = [t for t in others if not _decodes(encoded[t], type_)]
     builtins = msgspec.to_builtins(example(type_))
     for i in range(n):
         kind = i % 4
@@ -139,15 +140,14 @@ def payloads(type_: Any, rng: random.Random, n: int) -> Iterator[tuple[str, byte
             pool = foreign if named_as_this else others
             other = pool[rng.randrange(len(pool))]
             said = type_.__name__ if named_as_this else other.__name__
-            yield "wrong type", codec.encode(example(other)), said
+            yield "wrong type", encoded[other], said
         else:
             yield "broken field", _broken_payload(builtins, type_, rng), type_.__name__
 
 
-def _decodes(payload: bytes | msgspec.Struct, type_: Any) -> bool:
-    raw = codec.encode(payload) if isinstance(payload, msgspec.Struct) else payload
+def _decodes(payload: bytes, type_: Any) -> bool:
     try:
-        codec.decode(raw, type_)
+        codec.decode(payload, type_)
     except DecodeError:
         return False
     return True
@@ -160,9 +160,8 @@ def _broken_payload(builtins: Any, type_: Any, rng: random.Random) -> bytes:
             return payload
 
 
-def _fuzzed_keys(stack: StackDir) -> dict[str, str]:
+def _fuzzed_keys(granted: list[Grant]) -> dict[str, str]:
     """Every key a process subscribes to (the recorder's everything aside), and who publishes it."""
-    granted = grants(load(), ROBOT)
     owner = {key: g.identity for g in granted for key in g.puts}
     subscribed = {key for g in granted if g.token for key in g.subscribes if "*" not in key}
     return {key: owner[key] for key in sorted(subscribed) if key in owner}
@@ -214,10 +213,9 @@ def _plan_answered(operator: Bus, observer: Bus, deadline_s: float) -> float:
             observer.undeclare(sub)
 
 
-def _send(stack: StackDir, router: str, keys: dict[str, str], per_key: int, seed: int) -> dict[str, int]:
-    """Put the payloads, key after key, each with its owner's credential; how many went to each key."""
+def _send(stack: StackDir, router: str, keys: dict[str, str], per_key: int, seed: int) -> None:
+    """Put ``per_key`` payloads on each key, key after key, each with its owner's credential."""
     rng = random.Random(seed)
-    sent: dict[str, int] = {}
     sessions: dict[str, Bus] = {}
     try:
         for key, owner in keys.items():
@@ -233,13 +231,11 @@ def _send(stack: StackDir, router: str, keys: dict[str, str], per_key: int, seed
                         congestion_control=zenoh.CongestionControl.BLOCK,
                     )
                 pub.put(payload)
-            sent[key] = per_key
             for pub in pubs.values():
                 pub.undeclare()
     finally:
         for bus in sessions.values():
             bus.close()
-    return sent
 
 
 def encoding_for_name(name: str) -> Any:
@@ -258,24 +254,25 @@ def run(*, per_key: int = 10_000, seed: int = 0) -> dict[str, dict[str, Any]]:
         stack = StackDir(run_dir)
         with watched(run_dir, lambda: stop(stack)):  # a bench killed meanwhile leaves no stack behind
             services = list(state.processes)
-            keys = _fuzzed_keys(stack)
+            granted = grants(load(), ROBOT)
+            keys = _fuzzed_keys(granted)
             with _bus(stack, router, "observer") as observer, _bus(stack, router, "operator") as operator:
                 wait_for(lambda: _normal(_health(observer), services), timeout=60)
                 before, counted = _pids(stack), _health(observer)
                 began = time.monotonic()
-                sent = _send(stack, router, keys, per_key, seed)
+                _send(stack, router, keys, per_key, seed)
                 ended = time.monotonic()
                 planned_at = _plan_answered(operator, observer, 120)
                 wait_for(lambda: _normal(_health(observer), services), timeout=120)
                 ready_after = time.monotonic() - ended
                 health = _health(observer)
                 crashes = sorted(n for n, pid in before.items() if _pids(stack).get(n) != pid)
-    expected, rejected = _tally(keys, sent, counted, health)
+    expected, rejected = _tally(granted, keys, per_key, counted, health)
     return {
         "fuzz": {
             "keys": len(keys),
             "per_key": per_key,
-            "payloads": sum(sent.values()),
+            "payloads": per_key * len(keys),
             "send_s": round(ended - began, 2),
             "crashes": len(crashes),
             "crashed": ", ".join(crashes) or "-",
@@ -289,21 +286,25 @@ def run(*, per_key: int = 10_000, seed: int = 0) -> dict[str, dict[str, Any]]:
 
 
 def _tally(
-    keys: dict[str, str], sent: dict[str, int], before: dict[str, Health], after: dict[str, Health]
+    granted: list[Grant],
+    keys: dict[str, str],
+    per_key: int,
+    before: dict[str, Health],
+    after: dict[str, Health],
 ) -> tuple[int, int]:
     """What the subscribers were sent on the fuzzed keys, and how many of those they counted rejected
     meanwhile."""
-    granted = {g.identity: g for g in grants(load(), ROBOT)}
+    by_name = {g.identity: g for g in granted}
     expected = rejected = 0
     for name, h in after.items():
-        grant = granted.get(name)
+        grant = by_name.get(name)
         if grant is None:
             continue
         for key in keys:
             if name == "twin" and key.endswith("/tick_ack"):
                 continue  # the twin subscribes to the acks only in lockstep; this stack runs free
             if key in grant.subscribes or any("*" in s for s in grant.subscribes):
-                expected += sent[key]
+                expected += per_key
                 was = before[name].rejected.get(key, {}) if name in before else {}
                 rejected += sum(h.rejected.get(key, {}).values()) - sum(was.values())
     return expected, rejected

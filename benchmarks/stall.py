@@ -21,11 +21,10 @@ import time
 from pathlib import Path
 from typing import Any
 
-from benchmarks.bus import _beside, _round_trips, _wait_alive
-from benchmarks.payloads import observed_state
+from benchmarks.bus import _beside, _peer, _round_trips, _wait_alive, typed_sends
 from benchmarks.peer import PING, PONG, SAFETY_PING, SAFETY_PONG, peer_name, raw_publisher
 from common.bus import Bus, BusConfig
-from common.procs import PYTHON, Proc, private_router
+from common.procs import private_router
 from common.topics import Topic
 
 __all__ = ["run"]
@@ -39,11 +38,6 @@ being closed."""
 
 
 PAIRS = {"command": (PING[True], PONG[True]), "safety": (SAFETY_PING, SAFETY_PONG)}
-
-
-def _peer(router: str, work: Path, mode: str) -> Proc:
-    args = [PYTHON, "-m", "benchmarks.peer", mode, "--typed", "--router", router]
-    return Proc(args, work / f"{peer_name(mode, True)}.log")
 
 
 def _load(bus: Bus, hz: float, stop: threading.Event) -> None:
@@ -67,18 +61,13 @@ def run(rounds: int = 1500, load_hz: float = 200.0, stuck_close_ms: int | None =
             private_router(work, settings=settings) as router,
             Bus(BusConfig(router=router), "sim", "bench") as bus,
         ):
-            echo, sink = _peer(router, work, "echo"), _peer(router, work, "sink")
+            echo, sink = _peer(router, work, "echo", True), _peer(router, work, "sink", True)
             stop = threading.Event()
             loader = threading.Thread(target=_load, args=(bus, load_hz, stop), name="load", daemon=True)
             try:
                 for mode in ("echo", "sink"):
                     _wait_alive(bus, peer_name(mode, True))
-                sends = {}
-                for name, (ping_topic, pong_topic) in PAIRS.items():
-                    got = threading.Event()
-                    bus.subscribe(pong_topic, lambda _m, got=got: got.set())
-                    ping, msg = bus.publisher(ping_topic), observed_state(0)
-                    sends[name] = (lambda ping=ping, msg=msg: ping.publish(msg), got)
+                sends = typed_sends(bus, PAIRS)
                 loader.start()
                 before = _round_trips(sends, rounds)
                 sink.signal(signal.SIGSTOP)
